@@ -1,0 +1,100 @@
+"""Hook specifications: the whole plugin API of avskit.
+
+A plugin is a module (or object) named by an entry point in the ``avskit`` group::
+
+    [project.entry-points.avskit]
+    mybelief = "my_package.plugin"
+
+whose functions are marked with :data:`hookimpl`. Each hook receives a ``register``
+callable; the plugin calls ``register(ComponentClass)`` once per component it provides.
+The class must subclass the interface of its kind (:mod:`avskit.interfaces`) and carry a
+unique ``name``; a duplicate name, a wrong base class or a missing name is reported as a
+failed registration and skipped (an ablation table must name components unambiguously).
+
+Example::
+
+    from avskit.hookspecs import hookimpl
+    from avskit.interfaces import BeliefUpdater
+
+    class MyBelief(BeliefUpdater):
+        name = "mine"
+        ...
+
+    @hookimpl
+    def register_belief_updaters(register):
+        register(MyBelief)
+
+All hooks are called once, when the registry loads (lazily, on first use). None is
+``firstresult``; return values are ignored.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import pluggy
+
+PROJECT = "avskit"
+hookspec = pluggy.HookspecMarker(PROJECT)
+#: Marker for plugin hook implementations.
+hookimpl = pluggy.HookimplMarker(PROJECT)
+
+Register = Callable[[type], None]
+
+
+@hookspec
+def register_scene_sources(register: Register) -> None:
+    """Register :class:`~avskit.interfaces.SceneSource` classes (lists and loads scenes).
+
+    :param register: call with each SceneSource subclass.
+    """
+
+
+@hookspec
+def register_detectors(register: Register) -> None:
+    """Register :class:`~avskit.interfaces.Detector` classes (frame + target → scored boxes).
+
+    :param register: call with each Detector subclass.
+    """
+
+
+@hookspec
+def register_belief_updaters(register: Register) -> None:
+    """Register :class:`~avskit.interfaces.BeliefUpdater` classes (particles after (a, o)).
+
+    :param register: call with each BeliefUpdater subclass.
+    """
+
+
+@hookspec
+def register_termination_rules(register: Register) -> None:
+    """Register :class:`~avskit.interfaces.TerminationRule` classes (when exploration ends).
+
+    :param register: call with each TerminationRule subclass.
+    """
+
+
+@hookspec
+def register_docking_strategies(register: Register) -> None:
+    """Register :class:`~avskit.interfaces.DockingStrategy` classes (exit pose → target).
+
+    :param register: call with each DockingStrategy subclass.
+    """
+
+
+@hookspec
+def register_planners(register: Register) -> None:
+    """Register :class:`~avskit.interfaces.Planner` classes (belief → next action).
+
+    :param register: call with each Planner subclass.
+    """
+
+
+#: hook name → component kind (keys of :data:`avskit.interfaces.COMPONENT_KINDS`)
+HOOK_KINDS: dict[str, str] = {
+    "register_scene_sources": "scene_source",
+    "register_detectors": "detector",
+    "register_belief_updaters": "belief",
+    "register_termination_rules": "termination",
+    "register_docking_strategies": "docking",
+    "register_planners": "planner",
+}

@@ -1,0 +1,222 @@
+"""The six component interfaces of DESIGN §3.
+
+A component is a class with a ``name`` (its CLI name), a frozen ``Options`` dataclass
+(filled from ``-o NAME=VALUE`` / the Python API) and the methods below. Plugins register
+the *classes* (see :mod:`avskit.hookspecs`); the registry instantiates them with options.
+Heavy imports (numba, torch, OpenCV) belong inside methods, so that listing plugins
+stays instant.
+
+Per episode, the runner (:mod:`avskit.episode`) calls ``reset`` on every component, then
+alternates detect → terminate? → belief update → plan. Every random draw takes the
+episode's ``numpy.random.Generator``.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, ClassVar, Iterable, Protocol
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .scene import Scene, Target
+
+#: Detections below this score are ignored (paper §3.3.2: "greater than 0.9").
+SCORE_THRESHOLD = 0.9
+
+
+class Component:
+    """Base of all components: a name, documented options, an instance per episode set."""
+
+    name: ClassVar[str] = ""
+    #: one line shown by ``avskit plugins``
+    summary: ClassVar[str] = ""
+
+    @dataclass(frozen=True)
+    class Options:
+        """No options."""
+
+    def __init__(self, options: "Component.Options | None" = None) -> None:
+        self.options = options if options is not None else type(self).Options()
+
+    def describe(self) -> dict:
+        """The effective configuration, recorded in every result file."""
+        from dataclasses import asdict, is_dataclass
+
+        opts = asdict(self.options) if is_dataclass(self.options) else {}
+        return {"name": self.name, "options": {k: _jsonable(v) for k, v in opts.items()}}
+
+
+def _jsonable(v):
+    if isinstance(v, (str, int, float, bool)) or v is None:
+        return v
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    return str(v)
+
+
+# --------------------------------------------------------------------------- data records
+@dataclass(frozen=True)
+class Detection:
+    """One scored box claimed to be the target, in the frame's pixels.
+
+    ``point`` is the detection's map point (world x, y). A detector that knows it (``gt``,
+    ``sim``) fills it in; otherwise the runner localises the box with depth
+    (:mod:`avskit.localisation`). ``location`` is the nearest candidate location index.
+    """
+
+    box: tuple[float, float, float, float]  # xmin, ymin, xmax, ymax
+    score: float
+    instance_id: int
+    point: tuple[float, float] | None = None
+    location: int = -1
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the agent perceives at one real pose: the target's confident detections."""
+
+    pose: int
+    detections: tuple[Detection, ...]  # localised, score ≥ threshold, best first
+    fov: np.ndarray = field(repr=False)  # (k,) bool, row L[pose]
+
+    @property
+    def detected(self) -> bool:
+        """The binary POMCP observation o."""
+        return len(self.detections) > 0
+
+
+@dataclass(frozen=True)
+class Exit:
+    """A termination rule's decision to stop exploring: the believed target location."""
+
+    location: int
+    point: tuple[float, float]
+    reason: str
+
+
+# --------------------------------------------------------------------------- interfaces
+class SceneSource(Component):
+    """Lists and loads scenes (``avd``, ``synthetic``)."""
+
+    @abstractmethod
+    def list_scenes(self) -> list[dict]:
+        """One dict per scene: at least ``name``; also ``difficulty``, ``n``, ``k``, ``targets``, ``cached``."""
+
+    @abstractmethod
+    def has_scene(self, name: str) -> bool:
+        """Whether ``name`` is a scene this source can load (cheap: no loading)."""
+
+    @abstractmethod
+    def load(self, name: str) -> "Scene":
+        """Load one scene; :class:`avskit.errors.DatasetError` on bad files."""
+
+
+class Detector(Component):
+    """Frame + target → scored boxes of that target (target-driven, like TDID)."""
+
+    def reset(self, scene: "Scene", target: "Target", rng: np.random.Generator) -> None:
+        """Called once per episode before the first ``detect``."""
+
+    @abstractmethod
+    def detect(self, scene: "Scene", pose: int, target: "Target") -> list[Detection]:
+        """Boxes claimed to be ``target`` in the frame of ``pose`` (any score)."""
+
+    #: per-class F1 used by PD when no calibration file is given (None: termination's default)
+    default_f1: ClassVar[float | None] = None
+
+
+@dataclass(frozen=True)
+class BeliefStep:
+    """Input of a belief update after one real move."""
+
+    action: int
+    observation: Observation
+    history: tuple[Observation, ...]  # every observation so far, this one included
+    tree_particles: np.ndarray | None  # particles stored in the planner's (a, o) node, if any
+
+
+class BeliefUpdater(Component):
+    """Maintains the particle belief over the target location (root particles of POMCP)."""
+
+    @abstractmethod
+    def reset(self, scene: "Scene", first: Observation, rng: np.random.Generator) -> np.ndarray:
+        """Initial particles (int32 location indices) after the start pose's observation."""
+
+    @abstractmethod
+    def update(self, step: BeliefStep, rng: np.random.Generator) -> np.ndarray:
+        """Particles after (a, o)."""
+
+
+class TerminationRule(Component):
+    """Decides when exploration ends and where the target is believed to be."""
+
+    @abstractmethod
+    def reset(self, scene: "Scene", target: "Target", detector: Detector) -> None:
+        """Called once per episode (the detector is given so that F1 can be looked up)."""
+
+    @abstractmethod
+    def update(self, obs: Observation) -> Exit | None:
+        """Feed one real observation; return an :class:`Exit` to stop exploring."""
+
+    def state(self) -> dict:
+        """Optional per-step state for visualisation (PD: ``{"R": array}``)."""
+        return {}
+
+
+class DockingEnv(Protocol):
+    """What a docking strategy may do: move, look, and read the map (no ground truth)."""
+
+    scene: "Scene"
+    pose: int
+    moves_left: int
+
+    def step(self, action: int) -> None: ...
+
+    def observe(self) -> Observation: ...
+
+
+class DockingStrategy(Component):
+    """Moves the agent from the exit pose to a pose facing the believed location."""
+
+    @abstractmethod
+    def dock(self, env: DockingEnv, exit: Exit) -> str:
+        """Drive ``env`` until done; return an outcome: ``reached``, ``no_path`` or ``step_limit``."""
+
+
+class Planner(Component):
+    """Chooses the next action from the root belief."""
+
+    def reset(self, scene: "Scene", start: int, rng: np.random.Generator) -> None:
+        """Called once per episode."""
+
+    @abstractmethod
+    def plan(self, particles: np.ndarray, pose: int, visited: np.ndarray,
+             rng: np.random.Generator) -> int:
+        """Action index (a column of ``scene.next_pose`` that is not −1)."""
+
+    def observe(self, action: int, detected: bool) -> np.ndarray | None:
+        """After the real (a, o): move the tree root; return the particles stored in that node."""
+        return None
+
+
+COMPONENT_KINDS: dict[str, type[Component]] = {
+    "scene_source": SceneSource,
+    "detector": Detector,
+    "belief": BeliefUpdater,
+    "termination": TerminationRule,
+    "docking": DockingStrategy,
+    "planner": Planner,
+}
+
+
+def legal_actions(next_pose: np.ndarray, pose: int) -> np.ndarray:
+    """Indices of the actions possible at ``pose``."""
+    row = next_pose[pose]
+    return np.flatnonzero((row >= 0) & (row != pose))
+
+
+def iter_kinds() -> Iterable[str]:
+    return COMPONENT_KINDS.keys()

@@ -1,0 +1,77 @@
+"""The pose graph G as a sparse matrix: shortest paths for docking and evaluation.
+
+The hot path (POMCP) reads ``next_pose`` directly; this module is for Dijkstra/BFS
+(scipy.sparse.csgraph) and for a networkx view used in analysis.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
+
+
+def adjacency(next_pose: np.ndarray) -> sp.csr_matrix:
+    """Unit-weight directed adjacency i → next_pose[i, a] (self-loops and −1 dropped)."""
+    n = next_pose.shape[0]
+    src = np.repeat(np.arange(n), next_pose.shape[1])
+    dst = next_pose.reshape(-1)
+    keep = (dst >= 0) & (dst != src)
+    m = sp.csr_matrix((np.ones(int(keep.sum())), (src[keep], dst[keep])), shape=(n, n))
+    m.data[:] = 1.0  # duplicate edges (two actions to one pose) summed: reset to 1
+    return m
+
+
+def distances_to(next_pose: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """Moves from every pose to the nearest goal pose; −1 where no goal is reachable."""
+    goals = np.asarray(goals, dtype=np.int64).reshape(-1)
+    if goals.size == 0:
+        return np.full(next_pose.shape[0], -1, dtype=np.int64)
+    rev = adjacency(next_pose).T.tocsr()
+    d = dijkstra(rev, directed=True, indices=goals, unweighted=True, min_only=True)
+    out = np.where(np.isfinite(d), d, -1).astype(np.int64)
+    return out
+
+
+def distances_from(next_pose: np.ndarray, start: int) -> np.ndarray:
+    """Moves from ``start`` to every pose; −1 where unreachable."""
+    d = dijkstra(adjacency(next_pose), directed=True, indices=int(start), unweighted=True)
+    return np.where(np.isfinite(d), d, -1).astype(np.int64)
+
+
+def shortest_actions(next_pose: np.ndarray, start: int, goals: np.ndarray) -> list[int] | None:
+    """Action indices of a shortest path (Dijkstra on G) from ``start`` to the nearest goal.
+
+    ``None`` when no goal is reachable; ``[]`` when ``start`` is a goal.
+    """
+    goals = np.asarray(goals, dtype=np.int64).reshape(-1)
+    if goals.size == 0:
+        return None
+    if start in set(goals.tolist()):
+        return []
+    d, pred = dijkstra(adjacency(next_pose), directed=True, indices=int(start), unweighted=True,
+                       return_predecessors=True)
+    dg = d[goals]
+    if not np.isfinite(dg).any():
+        return None
+    goal = int(goals[np.argmin(dg)])
+    path = [goal]
+    while path[-1] != start:
+        path.append(int(pred[path[-1]]))
+    path.reverse()
+    actions = []
+    for a_pose, b_pose in zip(path[:-1], path[1:]):
+        actions.append(int(np.flatnonzero(next_pose[a_pose] == b_pose)[0]))
+    return actions
+
+
+def to_networkx(next_pose: np.ndarray, actions: tuple[str, ...]):
+    """A networkx DiGraph view of G (edge attribute ``action``), for analysis only."""
+    import networkx as nx
+
+    g = nx.DiGraph()
+    g.add_nodes_from(range(next_pose.shape[0]))
+    for i, row in enumerate(next_pose):
+        for a, j in enumerate(row):
+            if j >= 0 and j != i:
+                g.add_edge(i, int(j), action=actions[a])
+    return g

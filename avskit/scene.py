@@ -1,0 +1,234 @@
+"""The Scene: the contract between scene loaders and everything that plans (DESIGN §2).
+
+Coordinates: the floor is the x–y plane (metres), z points up; a pose is (x, y, θ) with
+θ = heading in radians, counter-clockwise from +x. AVD's world frame (y vertical, floor
+x–z) is converted by its loader. Everything here is numpy; nothing reads files, except
+the optional lazy :class:`FrameSource`.
+"""
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from .errors import SceneError
+
+#: Default action set, in the AVDB scorer's order (0 forward, 1 backward, 2 rotate_cw, 3 rotate_ccw).
+ACTIONS: tuple[str, ...] = ("forward", "backward", "rotate_cw", "rotate_ccw")
+#: AVD also has sideways moves; loaded, kept out of the default action set.
+EXTRA_ACTIONS: tuple[str, ...] = ("left", "right")
+
+
+class Cell(enum.IntEnum):
+    """The three kinds of grid-map cell (paper §3)."""
+
+    EMPTY = 0  #: traversable: no object can be there
+    OCCLUSION = 1  #: wall or furniture: blocks sight
+    CANDIDATE = 2  #: an object may be there
+
+
+@dataclass(frozen=True)
+class GridMap:
+    """Floor grid. Cell (r, c) covers x ∈ [x0 + c·res, x0 + (c+1)·res), y ∈ [y0 + r·res, …)."""
+
+    cells: np.ndarray  # (H, W) uint8 of Cell values
+    origin: tuple[float, float]  # world (x0, y0) of cell (0, 0)'s corner
+    resolution: float  # metres per cell
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.cells.shape  # type: ignore[return-value]
+
+    def world_to_cell(self, xy: np.ndarray) -> np.ndarray:
+        """(…, 2) world xy → (…, 2) integer (row, col); may be out of range."""
+        xy = np.asarray(xy, dtype=float)
+        col = np.floor((xy[..., 0] - self.origin[0]) / self.resolution).astype(np.int64)
+        row = np.floor((xy[..., 1] - self.origin[1]) / self.resolution).astype(np.int64)
+        return np.stack([row, col], axis=-1)
+
+    def cell_to_world(self, rc: np.ndarray) -> np.ndarray:
+        """(…, 2) (row, col) → (…, 2) world xy of the cell centres."""
+        rc = np.asarray(rc, dtype=float)
+        x = self.origin[0] + (rc[..., 1] + 0.5) * self.resolution
+        y = self.origin[1] + (rc[..., 0] + 0.5) * self.resolution
+        return np.stack([x, y], axis=-1)
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Pinhole camera of the agent (image size in pixels, height of the optical centre in m)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    mount_height: float = 1.0
+
+    @property
+    def hfov(self) -> float:
+        """Horizontal field of view, radians."""
+        return 2.0 * math.atan2(self.width / 2.0, self.fx)
+
+    def scaled(self, width: int, height: int) -> "Camera":
+        """The same camera at another image size (e.g. AVD's halved 960×540 copies)."""
+        sx, sy = width / self.width, height / self.height
+        return Camera(width, height, self.fx * sx, self.fy * sy, self.cx * sx, self.cy * sy,
+                      self.mount_height)
+
+
+#: AVD's factory calibration at 1920×1080 (AVD-FORMAT.md).
+AVD_CAMERA = Camera(1920, 1080, 1070.0, 1069.126, 927.269, 545.76, 1.0)
+
+
+@dataclass
+class Target:
+    """One searchable object instance.
+
+    ``location`` (index into the Scene's candidate locations) and ``position`` are ground
+    truth: only GT/simulated detectors and evaluation may read them, never a planner.
+    """
+
+    instance_id: int
+    name: str
+    location: int
+    position: np.ndarray  # (3,) world x, y, z of the object's centre (m)
+    extent: np.ndarray  # (3,) size along x, y, z (m)
+    destinations: np.ndarray  # int poses that count as success (AVDB destination images)
+    starts: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # AVDB starts
+
+
+@runtime_checkable
+class FrameSource(Protocol):
+    """Lazy per-pose images. ``bgr`` as OpenCV reads a JPEG; ``depth`` uint16 millimetres."""
+
+    def bgr(self, pose: int) -> np.ndarray: ...
+
+    def depth(self, pose: int) -> np.ndarray: ...
+
+
+@dataclass
+class Scene:
+    """Everything an episode needs, as arrays (DESIGN §2).
+
+    * ``poses`` (n, 3) float: x, y, θ.
+    * ``next_pose`` (n, A) int32: pose after action a, −1 where impossible; columns follow
+      ``actions`` (default :data:`ACTIONS`).
+    * ``grid``: the floor map; ``locations`` (k, 2) world xy of the candidate locations H.
+    * ``L`` (n, k) bool: visibility (:func:`avskit.visibility.compute_visibility`).
+    * ``targets``: instance id → :class:`Target`.
+    * ``gt_boxes``: per pose an (m, 6) int array ``xmin, ymin, xmax, ymax, instance_id,
+      difficulty`` in ``camera`` pixels (inclusive, AVD convention).
+    * ``frames``: optional :class:`FrameSource`; ``image_names``: AVD file name per pose.
+    """
+
+    name: str
+    poses: np.ndarray
+    next_pose: np.ndarray
+    grid: GridMap
+    locations: np.ndarray
+    L: np.ndarray
+    camera: Camera
+    targets: dict[int, Target]
+    gt_boxes: list[np.ndarray]
+    image_names: list[str] | None = None
+    frames: FrameSource | None = None
+    actions: tuple[str, ...] = ACTIONS
+    extra_moves: dict[str, np.ndarray] = field(default_factory=dict)
+    difficulty: str | None = None
+    source: str = ""
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.poses = np.asarray(self.poses, dtype=np.float64)
+        self.next_pose = np.ascontiguousarray(self.next_pose, dtype=np.int32)
+        self.locations = np.asarray(self.locations, dtype=np.float64)
+        self.L = np.ascontiguousarray(self.L, dtype=bool)
+        self.validate()
+
+    # -- sizes -------------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        """Number of poses."""
+        return int(self.poses.shape[0])
+
+    @property
+    def k(self) -> int:
+        """Number of candidate locations."""
+        return int(self.locations.shape[0])
+
+    def validate(self) -> None:
+        """Raise :class:`SceneError` naming the first broken invariant."""
+        n = self.poses.shape[0]
+        where = f"scene {self.name!r}"
+        if self.poses.ndim != 2 or self.poses.shape[1] != 3 or n == 0:
+            raise SceneError(f"{where}: poses must be a non-empty (n, 3) array, got {self.poses.shape}")
+        if self.next_pose.shape != (n, len(self.actions)):
+            raise SceneError(f"{where}: next_pose must be (n={n}, {len(self.actions)}), got {self.next_pose.shape}")
+        bad = (self.next_pose < -1) | (self.next_pose >= n)
+        if bad.any():
+            i, a = map(int, np.argwhere(bad)[0])
+            raise SceneError(f"{where}: pose graph points out of range: next_pose[{i}, {self.actions[a]}] = "
+                             f"{int(self.next_pose[i, a])} (n = {n})")
+        if self.locations.ndim != 2 or self.locations.shape[1] != 2 or self.locations.shape[0] == 0:
+            raise SceneError(f"{where}: empty candidate set (locations must be a non-empty (k, 2) array)")
+        if self.L.shape != (n, self.locations.shape[0]):
+            raise SceneError(f"{where}: L must be (n={n}, k={self.locations.shape[0]}), got {self.L.shape}")
+        if len(self.gt_boxes) != n:
+            raise SceneError(f"{where}: gt_boxes must have one entry per pose ({n}), got {len(self.gt_boxes)}")
+        if self.image_names is not None and len(self.image_names) != n:
+            raise SceneError(f"{where}: image_names must have one entry per pose ({n})")
+        for tid, t in self.targets.items():
+            if not 0 <= t.location < self.locations.shape[0]:
+                raise SceneError(f"{where}: target {t.name} ({tid}) has location {t.location} outside 0..{self.k - 1}")
+            if len(t.destinations) == 0:
+                raise SceneError(f"{where}: target {t.name} ({tid}) has no destination pose")
+            for arr, what in ((t.destinations, "destination"), (t.starts, "start")):
+                arr = np.asarray(arr)
+                if arr.size and (arr.min() < 0 or arr.max() >= n):
+                    raise SceneError(f"{where}: target {t.name} ({tid}) has a {what} pose out of range")
+
+    # -- derived -----------------------------------------------------------------------
+    def target(self, key: int | str) -> Target:
+        """A target by instance id or name; :class:`SceneError` listing the known ones."""
+        if isinstance(key, str) and key.lstrip("-").isdigit():
+            key = int(key)
+        if isinstance(key, int) and key in self.targets:
+            return self.targets[key]
+        for t in self.targets.values():
+            if t.name == key:
+                return t
+        known = ", ".join(f"{t.instance_id}:{t.name}" for t in self.targets.values())
+        raise SceneError(f"scene {self.name!r} has no target {key!r}; known: {known}")
+
+    @cached_property
+    def action_index(self) -> dict[str, int]:
+        return {a: i for i, a in enumerate(self.actions)}
+
+    def distances_to(self, goals: np.ndarray) -> np.ndarray:
+        """Moves from every pose to the nearest of ``goals`` (BFS on G); −1 = unreachable."""
+        from .pose_graph import distances_to
+
+        return distances_to(self.next_pose, goals)
+
+    def shortest_path_length(self, target: Target, start: int) -> int:
+        """l_i: moves from ``start`` to the nearest destination of ``target`` (−1 unreachable)."""
+        key = ("dist", target.instance_id)
+        cache = self.meta.setdefault("_cache", {})
+        if key not in cache:
+            cache[key] = self.distances_to(target.destinations)
+        return int(cache[key][start])
+
+    def fov_locations(self, pose: int) -> np.ndarray:
+        """Indices of the candidate locations visible from ``pose``."""
+        return np.flatnonzero(self.L[pose])
+
+    def boxes_of(self, pose: int, instance_id: int) -> np.ndarray:
+        """GT boxes (m, 6) of one instance in the frame of ``pose``."""
+        b = self.gt_boxes[pose]
+        return b[b[:, 4] == instance_id] if len(b) else b.reshape(0, 6)

@@ -1,0 +1,11 @@
+"""Entry point of the built-in planners: ``pomcp`` and ``random``."""
+from avskit.hookspecs import hookimpl
+
+
+@hookimpl
+def register_planners(register):
+    from .pomcp import POMCPPlanner
+    from .random_walk import RandomPlanner
+
+    register(POMCPPlanner)
+    register(RandomPlanner)

@@ -1,0 +1,1 @@
+"""Built-in scene sources: ``synthetic`` (procedural apartments) and ``avd`` (AVD folders)."""
