@@ -105,11 +105,18 @@ class Target:
 
 @runtime_checkable
 class FrameSource(Protocol):
-    """Lazy per-pose images. ``bgr`` as OpenCV reads a JPEG; ``depth`` uint16 millimetres."""
+    """Lazy per-pose images at ``camera`` resolution.
+
+    ``bgr(i)``: H×W×3 uint8 as OpenCV reads a JPEG; ``depth(i)``: H×W uint16 millimetres
+    (0 = missing); ``target_views(instance_id)``: the target's view crops (BGR) that a
+    target-driven detector is given (empty list when the dataset has none).
+    """
 
     def bgr(self, pose: int) -> np.ndarray: ...
 
     def depth(self, pose: int) -> np.ndarray: ...
+
+    def target_views(self, instance_id: int) -> list[np.ndarray]: ...
 
 
 @dataclass

@@ -1,1 +1,1 @@
-"""Built-in avskit components: termination."""
+"""Built-in termination rules: ``detection`` (POMP) and ``prob`` (PD)."""

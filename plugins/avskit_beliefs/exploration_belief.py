@@ -1,0 +1,54 @@
+"""``explore``: the exploration belief BE of POMP-BE-PD (paper §3.3.1, DESIGN §4).
+
+``pp`` holds the locations not yet observed — observed meaning inside the FOV of a
+visited pose where the detector reported nothing (o = 0). After every real step the
+particles are drawn uniformly from ``pp``. The paper writes "H \\ pp", a typo: its
+text, motivation and the authors' code all sample the *unobserved* locations. The
+authors' code also never removes the start pose's FOV; we do (``include_start``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from avskit.interfaces import BeliefStep, BeliefUpdater, Observation
+
+
+class ExplorationBelief(BeliefUpdater):
+    name = "explore"
+    summary = "uniform over not-yet-observed locations (BE)"
+
+    @dataclass(frozen=True)
+    class Options:
+        """Particle counts as the authors' planner; ``include_start``: also forget the start FOV."""
+
+        n_particles: int = 1024
+        n_particles_step: int = 512
+        include_start: bool = True
+
+    def reset(self, scene, first, rng):
+        self.pp = np.ones(scene.k, dtype=bool)
+        if self.options.include_start:
+            self._forget(first)
+        return self._sample(self.options.n_particles, first, rng)
+
+    def update(self, step: BeliefStep, rng):
+        self._forget(step.observation)
+        return self._sample(self.options.n_particles_step, step.observation, rng)
+
+    def _forget(self, obs: Observation) -> None:
+        if not obs.detected:
+            self.pp &= ~obs.fov
+
+    def _sample(self, count: int, obs: Observation, rng) -> np.ndarray:
+        if not self.pp.any():
+            # Everything was seen without a detection: the detector missed the target
+            # somewhere. Start over with every location outside the current view.
+            self.pp = ~obs.fov if (~obs.fov).any() else np.ones_like(self.pp)
+        return rng.choice(np.flatnonzero(self.pp), count).astype(np.int32)
+
+    @property
+    def unobserved(self) -> np.ndarray:
+        """The current ``pp`` mask (k,) bool."""
+        return self.pp

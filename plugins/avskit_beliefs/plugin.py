@@ -1,0 +1,11 @@
+"""Entry point of the built-in belief updaters: ``standard`` and ``explore``."""
+from avskit.hookspecs import hookimpl
+
+
+@hookimpl
+def register_belief_updaters(register):
+    from .exploration_belief import ExplorationBelief
+    from .standard import StandardBelief
+
+    register(StandardBelief)
+    register(ExplorationBelief)

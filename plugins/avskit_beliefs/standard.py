@@ -1,0 +1,69 @@
+"""``standard``: the POMCP belief update of POMP (DESIGN §4, "Standard belief").
+
+After the real (a, o) the new root's particles are those POMCP stored in the (a, o)
+node during simulations; the set is topped up to ``n_particles_step`` by reinvigoration
+(resampling from the previous belief, keeping only particles consistent with o). When
+nothing consistent is left, the belief is reinitialised uniformly over the locations
+consistent with every observation so far.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from avskit.interfaces import BeliefStep, BeliefUpdater, Observation
+
+
+def consistent_mask(obs: Observation) -> np.ndarray:
+    """Locations consistent with one observation: in view if detected, out of view if not."""
+    return obs.fov.copy() if obs.detected else ~obs.fov
+
+
+class StandardBelief(BeliefUpdater):
+    name = "standard"
+    summary = "POMCP node particles + reinvigoration from the previous belief (POMP)"
+
+    @dataclass(frozen=True)
+    class Options:
+        """``n_particles`` at the start, ``n_particles_step`` after each real step (authors: 1024/512)."""
+
+        n_particles: int = 1024
+        n_particles_step: int = 512
+
+    def reset(self, scene, first, rng):
+        self.k = scene.k
+        mask = consistent_mask(first)
+        if not mask.any():
+            mask = np.ones(self.k, dtype=bool)
+        self.particles = rng.choice(np.flatnonzero(mask), self.options.n_particles).astype(np.int32)
+        return self.particles
+
+    def update(self, step: BeliefStep, rng):
+        mask = consistent_mask(step.observation)
+        target_n = self.options.n_particles_step
+        kept = np.zeros(0, np.int32)
+        if step.tree_particles is not None and len(step.tree_particles):
+            kept = np.asarray(step.tree_particles, dtype=np.int32)
+            kept = kept[mask[kept]]
+            if len(kept) > target_n:
+                kept = rng.choice(kept, target_n, replace=False)
+        need = target_n - len(kept)
+        if need > 0:
+            pool = self.particles[mask[self.particles]]
+            if len(pool):
+                kept = np.concatenate([kept, rng.choice(pool, need)])
+            elif not len(kept):
+                kept = rng.choice(self._reinit_support(step.history, mask), target_n)
+        self.particles = kept.astype(np.int32)
+        return self.particles
+
+    def _reinit_support(self, history, last_mask) -> np.ndarray:
+        """Locations consistent with all observations; falls back to the last one, then all."""
+        mask = np.ones(self.k, dtype=bool)
+        for obs in history:
+            mask &= consistent_mask(obs)
+        for m in (mask, last_mask, np.ones(self.k, dtype=bool)):
+            if m.any():
+                return np.flatnonzero(m)
+        raise AssertionError("unreachable")

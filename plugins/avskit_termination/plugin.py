@@ -1,0 +1,11 @@
+"""Entry point of the built-in termination rules."""
+from avskit.hookspecs import hookimpl
+
+
+@hookimpl
+def register_termination_rules(register):
+    from .detection import DetectionTermination
+    from .probabilistic import ProbTermination
+
+    register(DetectionTermination)
+    register(ProbTermination)
