@@ -1,0 +1,73 @@
+import numpy as np
+import pytest
+
+from avskit.interfaces import BeliefStep, Detection, Observation
+from avskit.registry import get_registry
+
+
+def obs(scene, pose, detected=False):
+    dets = (Detection((0, 0, 1, 1), 1.0, 1, (0.0, 0.0), 0),) if detected else ()
+    return Observation(pose, dets, scene.L[pose])
+
+
+def test_explore_never_samples_an_observed_location(tiny_scene):
+    rng = np.random.default_rng(0)
+    be = get_registry().create("belief", "explore")
+    first = obs(tiny_scene, 0)
+    p = be.reset(tiny_scene, first, rng)
+    observed = tiny_scene.L[0].copy()
+    assert not observed[p].any()
+    history = [first]
+    for pose in rng.choice(tiny_scene.n, 12):
+        o = obs(tiny_scene, int(pose))
+        history.append(o)
+        p = be.update(BeliefStep(0, o, tuple(history), None), rng)
+        observed |= tiny_scene.L[pose]
+        if (~observed).any():
+            assert not observed[p].any(), "BE sampled an observed location"
+            assert set(np.unique(p)) == set(np.flatnonzero(~observed)) or len(p) == 512
+        assert len(p) == 512
+
+
+def test_explore_keeps_locations_seen_with_a_detection(tiny_scene):
+    rng = np.random.default_rng(1)
+    be = get_registry().create("belief", "explore")
+    be.reset(tiny_scene, obs(tiny_scene, 0, detected=True), rng)
+    assert be.unobserved.all()  # o = 1: nothing is forgotten
+
+
+def test_explore_start_pose_option(tiny_scene):
+    rng = np.random.default_rng(1)
+    be = get_registry().create("belief", "explore", {"include_start": "false"})
+    p = be.reset(tiny_scene, obs(tiny_scene, 0), rng)
+    assert be.unobserved.all() and len(p) == 1024
+
+
+def test_standard_particles_consistent_with_observation(tiny_scene):
+    rng = np.random.default_rng(2)
+    sb = get_registry().create("belief", "standard")
+    first = obs(tiny_scene, 0)
+    p = sb.reset(tiny_scene, first, rng)
+    assert not tiny_scene.L[0][p].any()
+    # tree particles partly inconsistent: they are filtered, then topped up from the old belief
+    pose = int(np.flatnonzero(tiny_scene.L.any(axis=1) & ~tiny_scene.L[:, int(p[0])])[1])
+    o = obs(tiny_scene, pose)
+    tree = np.array([np.flatnonzero(tiny_scene.L[pose])[0]] * 10 + [int(p[0])] * 5, np.int32)
+    p2 = sb.update(BeliefStep(0, o, (first, o), tree), rng)
+    assert len(p2) == 512
+    assert not tiny_scene.L[pose][p2].any()
+    assert (p2 == p[0]).sum() >= 5  # the consistent tree particles are kept
+
+
+def test_standard_reinitialises_consistently_with_history(tiny_scene):
+    rng = np.random.default_rng(3)
+    sb = get_registry().create("belief", "standard")
+    first = obs(tiny_scene, 0)
+    sb.reset(tiny_scene, first, rng)
+    # a detection where no old particle is consistent → reinit over L[pose] ∩ ¬L[0]
+    pose = int(np.flatnonzero(tiny_scene.L[:, 3] & ~tiny_scene.L[:, 0])[0])
+    sb.particles = np.full(10, int(np.flatnonzero(~tiny_scene.L[pose] & ~tiny_scene.L[0])[0]), np.int32)
+    o = obs(tiny_scene, pose, detected=True)
+    p = sb.update(BeliefStep(0, o, (first, o), None), rng)
+    support = tiny_scene.L[pose] & ~tiny_scene.L[0]
+    assert support[p].all() and len(p) == 512
