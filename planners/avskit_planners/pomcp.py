@@ -1,0 +1,276 @@
+"""POMCP planner (Silver & Veness 2010) specialised to Active Visual Search (DESIGN §4).
+
+State = (agent pose, target location j); the pose is known at the root, so a root
+particle is a location index. A simulated step moves the pose along the pose graph; the
+observation is 1 iff ``L[new_pose, j]``, which ends the simulation with ``found_reward``;
+otherwise the step costs ``move_cost`` (or the revisit penalty when the new pose was
+already visited). The search itself is the numba kernel in :mod:`.kernel`, imported
+lazily so that listing plugins or ``avskit --help`` does not import numba.
+
+Defaults follow the authors' released C++ planner (DESIGN §4). One documented deviation:
+``revisit_in_simulation=True`` counts poses entered earlier in the same simulation as
+visited (the authors remember only the real trajectory; set it to False for theirs).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+
+from avskit.interfaces import Planner
+
+if TYPE_CHECKING:
+    from avskit.scene import Scene
+
+    from .kernel import SearchTree
+
+
+@dataclass(frozen=True)
+class POMCPOptions:
+    """POMCP constants; defaults are the authors' C++ planner's (DESIGN §4)."""
+
+    #: simulations per real decision (2^10)
+    n_sims: int = 1024
+    #: horizon of a simulation, tree and rollout steps together
+    max_depth: int = 300
+    #: discount factor γ
+    discount: float = 0.97
+    #: UCB1 exploration constant, scaled to the reward range
+    ucb_c: float = 1000.0
+    #: reward when the simulated observation is 1 (terminal)
+    found_reward: float = 1000.0
+    #: reward of a move to a pose not visited before
+    move_cost: float = -1.0
+    #: reward for entering a pose already visited
+    revisit_penalty: float = -10.0
+    #: True: a revisit earns ``revisit_penalty`` instead of ``move_cost`` (authors);
+    #: False: ``move_cost + revisit_penalty`` (the shared benchmark problem's convention)
+    revisit_replaces_move_cost: bool = True
+    #: False: the finding step earns only ``found_reward`` (authors); True: plus its move reward
+    found_adds_move_cost: bool = False
+    #: the o = 0 child of a (node, action) is created on this visit of the pair
+    expand_count: int = 2
+    #: root particles the belief updaters make (informational: the planner samples the
+    #: particles it is given)
+    n_particles: int = 1024
+    #: count poses entered earlier in the same simulation as visited (our choice; False:
+    #: only the real trajectory, like the authors)
+    revisit_in_simulation: bool = True
+    #: keep the (a, o) subtree after a real step
+    reuse_tree: bool = True
+    #: preallocated tree capacity in nodes; the arrays double when a search needs more
+    max_nodes: int = 1 << 16
+
+    def __post_init__(self) -> None:
+        from avskit.errors import OptionError
+
+        if self.n_sims < 1:
+            raise OptionError(f"pomcp: n_sims must be ≥ 1, got {self.n_sims}")
+        if self.max_depth < 1:
+            raise OptionError(f"pomcp: max_depth must be ≥ 1, got {self.max_depth}")
+        if not 0.0 < self.discount <= 1.0:
+            raise OptionError(f"pomcp: discount must be in (0, 1], got {self.discount}")
+        if self.ucb_c < 0:
+            raise OptionError(f"pomcp: ucb_c must be ≥ 0, got {self.ucb_c}")
+        if self.expand_count < 1:
+            raise OptionError(f"pomcp: expand_count must be ≥ 1, got {self.expand_count}")
+        if self.max_nodes < 2:
+            raise OptionError(f"pomcp: max_nodes must be ≥ 2, got {self.max_nodes}")
+
+    def step_rewards(self) -> np.ndarray:
+        """``rewards[2·found + revisit]`` for the four kinds of simulated step."""
+        move = self.move_cost
+        revisit = (self.revisit_penalty if self.revisit_replaces_move_cost
+                   else self.move_cost + self.revisit_penalty)
+        found_new = self.found_reward + (move if self.found_adds_move_cost else 0.0)
+        found_rev = self.found_reward + (revisit if self.found_adds_move_cost else 0.0)
+        return np.array([move, revisit, found_new, found_rev], dtype=np.float64)
+
+
+class SearchModel(NamedTuple):
+    """The scene as the kernel reads it (see :mod:`.kernel`)."""
+
+    succ: np.ndarray  # (n, A) int32: pose after the i-th legal action
+    acts: np.ndarray  # (n, A) int32: that action's column
+    nlegal: np.ndarray  # (n,) int32
+    roll: np.ndarray  # (n, W) int32: rollout successors (see kernel.simulate)
+    roll_uniform: bool  # roll rows repeat the successors to width W = lcm(1..A)
+    seen: np.ndarray  # (k, ⌈n/64⌉) uint64: poses that see location j
+    n_poses: int
+    n_actions: int
+
+
+def build_model(next_pose: np.ndarray, L: np.ndarray, *, allow_stay: bool = False) -> SearchModel:
+    """Compact legal-action tables and the transposed, bit-packed visibility.
+
+    Legal actions follow :func:`avskit.interfaces.legal_actions` (next ≥ 0 and next ≠ pose).
+    ``allow_stay=True`` also keeps actions that leave the pose unchanged (a benchmark
+    convention where an invalid move is a self-loop; not used by the planner component).
+    """
+    next_pose = np.asarray(next_pose)
+    n, a = next_pose.shape
+    idx = np.arange(n)[:, None]
+    ok = next_pose >= 0 if allow_stay else (next_pose >= 0) & (next_pose != idx)
+    nlegal = ok.sum(axis=1).astype(np.int32)
+    # stable sort puts legal columns first, in increasing action order
+    order = np.argsort(~ok, axis=1, kind="stable").astype(np.int32)
+    acts = np.where(np.arange(a)[None, :] < nlegal[:, None], order, 0).astype(np.int32)
+    succ = np.take_along_axis(next_pose, acts, axis=1).astype(np.int32)
+    succ[np.arange(a)[None, :] >= nlegal[:, None]] = 0
+    seen = pack_bits(np.asarray(L, dtype=bool).T)
+    roll, uniform = rollout_table(succ, nlegal)
+    return SearchModel(np.ascontiguousarray(succ), np.ascontiguousarray(acts), nlegal, roll,
+                       uniform, seen, n, a)
+
+
+def rollout_table(succ: np.ndarray, nlegal: np.ndarray, max_width: int = 64) -> tuple[np.ndarray, bool]:
+    """Rollout successors repeated to width W = lcm(1..A): column c holds succ[p, c % nlegal[p]].
+
+    A uniform column is then a uniform legal action whatever the pose's count, and the
+    rollout's pose-to-pose dependency is a single load. Dead ends hold −1. Falls back to
+    ``succ`` itself (``False``) when W would exceed ``max_width``.
+    """
+    n, a = succ.shape
+    w = int(np.lcm.reduce(np.arange(1, a + 1))) if a > 0 else 1
+    if w > max_width:
+        return np.ascontiguousarray(succ, dtype=np.int32), False
+    cols = np.arange(w)[None, :] % np.maximum(nlegal, 1)[:, None]
+    roll = np.take_along_axis(succ, cols, axis=1).astype(np.int32)
+    roll[nlegal == 0] = -1
+    return np.ascontiguousarray(roll), True
+
+
+def pack_bits(mask: np.ndarray) -> np.ndarray:
+    """(…, n) bool → (…, ⌈n/64⌉) uint64 with element i at bit i % 64 of word i // 64."""
+    mask = np.asarray(mask, dtype=bool)
+    n = mask.shape[-1]
+    nw = (n + 63) // 64
+    pad = np.zeros(mask.shape[:-1] + (nw * 64,), dtype=bool)
+    pad[..., :n] = mask
+    packed = np.packbits(pad, axis=-1, bitorder="little")
+    return np.ascontiguousarray(packed).view("<u8").astype(np.uint64).reshape(mask.shape[:-1] + (nw,))
+
+
+class POMCPPlanner(Planner):
+    """POMCP over (pose, target location) with a numba kernel; reuses the tree across steps."""
+
+    name = "pomcp"
+    summary = "POMCP (UCT over action/observation histories, numba kernel)"
+    Options = POMCPOptions
+
+    def __init__(self, options: POMCPOptions | None = None) -> None:
+        super().__init__(options)
+        self.model: SearchModel | None = None
+        self.tree: SearchTree | None = None
+        self._root_pose: int | None = None
+        self._next_pose: np.ndarray | None = None
+        self._rewards = self.options.step_rewards()
+        self._ucb_tab: np.ndarray | None = None
+        self._model_key: tuple | None = None
+        #: statistics of the last ``plan`` call (simulations run, steps simulated, nodes)
+        self.last_stats: dict = {}
+
+    # -- set-up ----------------------------------------------------------------------
+    def reset(self, scene: "Scene", start: int, rng: np.random.Generator) -> None:
+        """Build the kernel's view of the scene and an empty tree rooted at ``start``."""
+        self.setup(scene.next_pose, scene.L, start)
+
+    def setup(self, next_pose: np.ndarray, L: np.ndarray, start: int, *,
+              allow_stay: bool = False) -> None:
+        """Like :meth:`reset` from raw arrays (benchmarks; ``allow_stay`` see :func:`build_model`)."""
+        from .kernel import SearchTree
+
+        key = (next_pose, L, allow_stay)
+        if self._model_key is None or not all(x is y for x, y in zip(key, self._model_key)):
+            # a new scene (the arrays are held, so identity means the same scene)
+            self._next_pose = np.ascontiguousarray(next_pose, dtype=np.int32)
+            self.model = build_model(self._next_pose, L, allow_stay=allow_stay)
+            self._model_key = key
+        if self._ucb_tab is None:
+            from .kernel import ucb_tables
+
+            self._ucb_tab = ucb_tables()
+        o = self.options
+        if self.tree is None or self.tree.n_actions != self.model.n_actions:
+            self.tree = SearchTree(self.model.n_actions, o.max_nodes, 8 * o.max_nodes)
+        else:
+            self.tree.clear()
+        self._root_pose = int(start)
+
+    # -- planning --------------------------------------------------------------------
+    def plan(self, particles: np.ndarray, pose: int, visited: np.ndarray,
+             rng: np.random.Generator) -> int:
+        """Run ``n_sims`` simulations from the root belief; the action with the best mean Q.
+
+        ``visited`` (n,) bool: poses of the real trajectory (the current pose counts as
+        visited whatever it says). The tree is reused when ``pose`` is the pose its root
+        was moved to by :meth:`observe`; otherwise it starts afresh.
+        """
+        from .kernel import M_NODES, M_STEPS, best_action, simulate
+
+        if self.model is None or self.tree is None:
+            raise RuntimeError("pomcp: plan() before reset()")
+        m, o, tree = self.model, self.options, self.tree
+        pose = int(pose)
+        if m.nlegal[pose] == 0:
+            raise RuntimeError(f"pomcp: pose {pose} has no legal action")
+        if not o.reuse_tree or self._root_pose != pose:
+            tree.clear()
+            self._root_pose = pose
+        particles = np.ascontiguousarray(particles, dtype=np.int32).reshape(-1)
+        if particles.size == 0:
+            raise ValueError("pomcp: plan() needs at least one particle")
+        vis = np.asarray(visited, dtype=bool).reshape(-1).copy()
+        if vis.shape[0] != m.n_poses:
+            raise ValueError(f"pomcp: visited must have {m.n_poses} entries, got {vis.shape[0]}")
+        vis[pose] = True
+        bits = pack_bits(vis)
+        state = np.array([rng.integers(0, 2**63, dtype=np.int64)], dtype=np.uint64)
+        steps0 = int(tree.meta[M_STEPS])
+        left = o.n_sims
+        while left > 0:
+            done = simulate(m.succ, m.acts, m.nlegal, m.roll, m.roll_uniform, m.seen,
+                            self._rewards, self._ucb_tab, float(o.discount), float(o.ucb_c),
+                            int(o.max_depth), int(o.expand_count), bool(o.revisit_in_simulation),
+                            particles, pose, bits, state, left, *tree.arrays)
+            left -= done
+            if left > 0:
+                tree.grow()
+        action = best_action(0, m.acts[pose], m.nlegal[pose], tree.ch_n, tree.ch_q)
+        self.last_stats = {"sims": o.n_sims, "steps": int(tree.meta[M_STEPS]) - steps0,
+                           "nodes": int(tree.meta[M_NODES])}
+        return int(action)
+
+    def root_statistics(self) -> tuple[np.ndarray, np.ndarray]:
+        """Visit counts and mean Q per action at the root (NaN where untried), for inspection."""
+        if self.tree is None:
+            raise RuntimeError("pomcp: no tree")
+        n = self.tree.ch_n[0].astype(np.int64)
+        q = np.where(n > 0, self.tree.ch_q[0] / np.maximum(n, 1), np.nan)
+        return n, q
+
+    def observe(self, action: int, detected: bool) -> np.ndarray | None:
+        """Move the root to the (a, o) child; return the particles stored there, or None.
+
+        o = 1 is terminal in simulation, so (a, 1) has no node: the tree is reset and None
+        returned. A missing (a, 0) child also resets the tree.
+        """
+        from .kernel import node_particles
+
+        tree = self.tree
+        if tree is None or self._root_pose is None or self._next_pose is None:
+            return None
+        new_pose = int(self._next_pose[self._root_pose, int(action)])
+        child = int(tree.ch_child[0, int(action)]) if not detected else -1
+        if child < 0:
+            tree.clear()
+            self._root_pose = new_pose if new_pose >= 0 else None
+            return None
+        out = node_particles(child, tree.node_head, tree.node_cnt, tree.part_val, tree.part_next)
+        if self.options.reuse_tree:
+            tree.reroot(child)
+        else:
+            tree.clear()
+        self._root_pose = new_pose
+        return out
