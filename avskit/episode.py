@@ -123,9 +123,12 @@ class EpisodeEnv:
         """Run the detector at the current pose; keep confident target boxes, localised."""
         raw = self.detector.detect(self.scene, self.pose, self.target)
         kept = sorted((d for d in raw if d.score >= self.score_threshold), key=lambda d: -d.score)
+        fov = self.scene.L[self.pose]
         dets = tuple(self._localised(d) for d in kept)
-        dets = tuple(d for d in dets if d.location >= 0)
-        return Observation(self.pose, dets, self.scene.L[self.pose])
+        # o = 1 only for a detection localised inside the FOV (DESIGN §1): one seen
+        # beyond the visibility range cannot be a location of the current view.
+        dets = tuple(d for d in dets if d.location >= 0 and fov[d.location])
+        return Observation(self.pose, dets, fov)
 
     def _localised(self, d: Detection) -> Detection:
         if d.point is not None and d.location >= 0:

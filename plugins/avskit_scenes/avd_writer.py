@@ -1,0 +1,438 @@
+"""Write a Scene as an AVD-format scene folder (AVD-FORMAT.md), readable by the ``avd`` loader.
+
+:func:`write_scene` stores what the AVD tools expect — ``annotations.json``,
+``image_structs.mat``, ``present_instance_names.txt``, ``jpg_rgb/``, ``high_res_depth/``,
+``AVDB/`` benchmark files, ``cameras.txt`` — plus ``target_views/<name>/*.jpg`` and
+``avskit_scene.json`` (avskit's metadata: name, difficulty, camera height, generator;
+AVD's tools ignore it). ``instance_id_map.txt`` lives at the dataset root (the folder's
+parent) and is merged with what is there.
+
+Conventions (the loader's, :mod:`avskit_scenes.avd`):
+
+* AVD world frame: X = x, Y = −z (AVD's y points down, COLMAP-style), Z = y; the floor is
+  at Y = 0, cameras at Y = −mount_height. ``world_pos × scale`` is millimetres;
+  ``scale`` (an integer, :data:`DEFAULT_SCALE`) makes world units arbitrary, as COLMAP's are.
+* ``R`` (world → camera, rows = camera right, down, forward in world coordinates), ``t`` =
+  −R·world_pos and ``quat`` (w, x, y, z of R) are filled for every view.
+* Boxes: the Scene's ``gt_boxes`` (full-resolution camera pixels, inclusive), as given.
+* Movement pointers: ``next_pose`` → file names; −1 → ``""``.
+* ``AVDB/shortest_path_lengths.json``: ``[L0, L1]`` with L0 the BFS moves to the nearest
+  destination and L1 = L0 (AVDB's second figure is undocumented).
+* ``AVDB/object_locations.json`` and ``image_positions.json``: AVD world frame, mm.
+* ``avskit_scene.json`` also records the generator's floor-map and visibility parameters
+  (``scene.meta["floor_map"]`` / ``["visibility"]``), which the loader then uses.
+* Frames: rendered from ``scene.meta["layout"]`` (:func:`avskit_scenes.render.render`) at
+  ``image_size``, else copied from ``scene.frames`` (resized to ``image_size`` when it
+  differs: RGB by area, depth by nearest neighbour).
+* Target views: for every object instance of the layout, the synthetic frames' close-up
+  crops (:func:`avskit_scenes.frames.target_views`); without a layout, crops of the two
+  largest GT boxes of each target from the frames.
+
+The folder is written under a temporary name next to ``scene_dir`` and renamed at the
+end, so a crash never leaves a half-written scene.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, is_dataclass
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from avskit.errors import DatasetError
+from avskit.scene import Scene
+
+from .avd import MAT_FIELDS, META_FILE, depth_name, read_instance_id_map
+
+#: integer scale of image_structs.mat: world units × 250 = mm
+DEFAULT_SCALE = 250
+#: image-name prefix of written scenes: type 0 (Home), scene number 900, scan 1
+DEFAULT_PREFIX = "09001"
+_NAME_RE = re.compile(r"^\d{15}\.jpg$")
+
+Progress = Callable[[int, int], None]
+
+
+def image_names_for(scene: Scene, prefix: str = DEFAULT_PREFIX) -> list[str]:
+    """The scene's AVD image names if it has valid ones, else ``<prefix><index:06d>0101.jpg``."""
+    names = scene.image_names
+    if names and all(_NAME_RE.match(n) for n in names) and len(set(names)) == len(names) and names == sorted(names):
+        return list(names)
+    if not (len(prefix) == 5 and prefix.isdigit()):
+        raise DatasetError(f"image-name prefix must be 5 digits, got {prefix!r}")
+    return [f"{prefix}{i + 1:06d}0101.jpg" for i in range(scene.n)]
+
+
+def _quat(R: np.ndarray) -> np.ndarray:
+    w = math.sqrt(max(0.0, 1.0 + R[0, 0] + R[1, 1] + R[2, 2])) / 2.0
+    x = math.copysign(math.sqrt(max(0.0, 1.0 + R[0, 0] - R[1, 1] - R[2, 2])) / 2.0, R[2, 1] - R[1, 2])
+    y = math.copysign(math.sqrt(max(0.0, 1.0 - R[0, 0] + R[1, 1] - R[2, 2])) / 2.0, R[0, 2] - R[2, 0])
+    z = math.copysign(math.sqrt(max(0.0, 1.0 - R[0, 0] - R[1, 1] + R[2, 2])) / 2.0, R[1, 0] - R[0, 1])
+    return np.array([w, x, y, z])
+
+
+def avd_world_mm(xyz: np.ndarray) -> np.ndarray:
+    """avskit world (…, 3) metres → AVD world (…, 3) millimetres (X = x, Y = −z, Z = y)."""
+    p = np.asarray(xyz, dtype=float)
+    return np.stack([p[..., 0], -p[..., 2], p[..., 1]], axis=-1) * 1000.0
+
+
+def image_structs_array(scene: Scene, names: list[str], scale: int = DEFAULT_SCALE) -> np.ndarray:
+    """The 1×N struct array of ``image_structs.mat`` (AVD field order, object fields)."""
+    n = scene.n
+    arr = np.empty((1, n), dtype=[(f, object) for f in MAT_FIELDS])
+    h = scene.camera.mount_height
+    _, cluster = np.unique(np.round(scene.poses[:, :2], 6), axis=0, return_inverse=True)
+    cluster = cluster.reshape(-1)
+    col = {a: i for i, a in enumerate(scene.actions)}
+
+    def nb(i: int, action: str) -> np.ndarray:
+        if action in col:
+            j = int(scene.next_pose[i, col[action]])
+        elif action in scene.extra_moves:
+            j = int(scene.extra_moves[action][i])
+        else:
+            j = -1
+        return np.array([[j + 1 if j >= 0 else -1]], dtype=np.float64)
+
+    for i in range(n):
+        x, y, th = (float(v) for v in scene.poses[i])
+        c, s = math.cos(th), math.sin(th)
+        C = avd_world_mm(np.array([x, y, h])) / scale
+        f = np.array([c, 0.0, s])
+        R = np.array([[s, 0.0, -c], [0.0, 1.0, 0.0], f])
+        t = -R @ C
+        rec = arr[0, i]
+        rec["image_name"] = names[i]
+        rec["t"] = t.reshape(3, 1)
+        rec["R"] = R
+        rec["world_pos"] = C.reshape(3, 1)
+        rec["direction"] = f.reshape(3, 1)
+        rec["quat"] = _quat(R).reshape(4, 1)
+        rec["scaled_world_pos"] = (C * scale).reshape(3, 1)
+        rec["image_id"] = np.array([[i + 1]], dtype=np.float64)
+        rec["camera_id"] = np.array([[1]], dtype=np.float64)
+        rec["cluster_id"] = np.array([[int(cluster[i]) + 1]], dtype=np.float64)
+        rec["rotate_cw"] = nb(i, "rotate_cw")
+        rec["rotate_ccw"] = nb(i, "rotate_ccw")
+        rec["translate_forward"] = nb(i, "forward")
+        rec["translate_backward"] = nb(i, "backward")
+        rec["translate_right"] = nb(i, "right")
+        rec["translate_left"] = nb(i, "left")
+    return arr
+
+
+def annotations_dict(scene: Scene, names: list[str]) -> dict:
+    """``annotations.json``: every key of every image, integer boxes, pointers by file name."""
+    col = {a: i for i, a in enumerate(scene.actions)}
+    out = {}
+    for i, nm in enumerate(names):
+        rec = {"bounding_boxes": [[int(v) for v in b[:6]] for b in np.asarray(scene.gt_boxes[i]).reshape(-1, 6)]}
+        for key in ("forward", "backward", "left", "right", "rotate_ccw", "rotate_cw"):
+            if key in col:
+                j = int(scene.next_pose[i, col[key]])
+            elif key in scene.extra_moves:
+                j = int(scene.extra_moves[key][i])
+            else:
+                j = -1
+            rec[key] = names[j] if j >= 0 else ""
+        out[nm] = rec
+    return out
+
+
+def _instances(scene: Scene) -> dict[int, str]:
+    layout = scene.meta.get("layout")
+    inst: dict[int, str] = {}
+    if layout is not None:
+        for b in layout.objects():
+            if b.instance_id > 0:
+                inst[int(b.instance_id)] = b.name or f"instance_{b.instance_id}"
+    for tid, t in scene.targets.items():
+        inst.setdefault(int(tid), t.name)
+    return dict(sorted(inst.items()))
+
+
+def merge_instance_id_map(root: Path, instances: dict[int, str]) -> None:
+    """Add ``instances`` to ``<root>/instance_id_map.txt`` (atomically); a clash is a DatasetError."""
+    path = root / "instance_id_map.txt"
+    have = read_instance_id_map(path) if path.exists() else {}
+    have.setdefault("background", 0)
+    by_id = {v: k for k, v in have.items()}
+    for iid, name in instances.items():
+        if name in have and have[name] != iid:
+            raise DatasetError(f"{path}: {name} has id {have[name]}, the scene gives it {iid}")
+        if iid in by_id and by_id[iid] != name:
+            raise DatasetError(f"{path}: id {iid} is {by_id[iid]}, the scene gives it to {name}")
+        have[name] = iid
+        by_id[iid] = name
+    text = "".join(f"{nm} {iid}\n" for nm, iid in sorted(have.items(), key=lambda kv: (kv[1], kv[0])))
+    _atomic_text(path, text)
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=str(path.parent))
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def _json(path: Path, obj) -> None:
+    path.write_text(json.dumps(obj, indent=1) + "\n", encoding="utf-8")
+
+
+def _frame_fn(scene: Scene, image_size: tuple[int, int]):
+    """pose → (bgr, depth_mm) at ``image_size``."""
+    layout = scene.meta.get("layout")
+    W, H = image_size
+    if layout is not None:
+        from .render import render
+
+        def frame(i: int):
+            bgr, depth, _ = render(layout, scene.camera, scene.poses[i], (W, H))
+            return bgr, depth
+        return frame
+    if scene.frames is None:
+        raise DatasetError(f"scene {scene.name!r} has neither a layout nor frames: nothing to write as images")
+    import cv2
+
+    def frame(i: int):
+        bgr, depth = np.asarray(scene.frames.bgr(i)), np.asarray(scene.frames.depth(i))
+        if (bgr.shape[1], bgr.shape[0]) != (W, H):
+            bgr = cv2.resize(bgr, (W, H), interpolation=cv2.INTER_AREA)
+        if (depth.shape[1], depth.shape[0]) != (W, H):
+            depth = cv2.resize(depth, (W, H), interpolation=cv2.INTER_NEAREST)
+        return bgr, depth.astype(np.uint16)
+    return frame
+
+
+def _frame_target_views(scene: Scene, iid: int, frame, image_size, n_views: int = 2):
+    """Crops of the two largest GT boxes of instance ``iid`` (no layout)."""
+    sx, sy = image_size[0] / scene.camera.width, image_size[1] / scene.camera.height
+    boxes = [(int((b[2] - b[0] + 1) * (b[3] - b[1] + 1)), i, b) for i, bb in enumerate(scene.gt_boxes)
+             for b in np.asarray(bb).reshape(-1, 6) if b[4] == iid]
+    boxes.sort(key=lambda t: -t[0])
+    out = []
+    for _, i, b in boxes[:n_views]:
+        bgr, _ = frame(i)
+        x0, y0 = int(b[0] * sx), int(b[1] * sy)
+        x1, y1 = int(math.ceil((b[2] + 1) * sx)), int(math.ceil((b[3] + 1) * sy))
+        crop = bgr[max(y0, 0):y1, max(x0, 0):x1]
+        if crop.size:
+            out.append(crop.copy())
+    return out
+
+
+#: scenes with fewer poses are rendered in-process (a pool's start-up would dominate)
+POOL_MIN_IMAGES = 300
+_CHUNK = 40
+
+
+def _store(folder: Path, name: str, bgr: np.ndarray, depth: np.ndarray, jpg_opts) -> None:
+    import cv2
+
+    p = folder / "jpg_rgb" / name
+    if not cv2.imwrite(str(p), bgr, jpg_opts):
+        raise DatasetError(f"cannot write {p}")
+    q = folder / "high_res_depth" / depth_name(name)
+    if not cv2.imwrite(str(q), np.asarray(depth, dtype=np.uint16), [cv2.IMWRITE_PNG_COMPRESSION, 1]):
+        raise DatasetError(f"cannot write {q}")
+
+
+_W: dict = {}
+
+
+def _worker_init(layout, camera, size, folder, jpg_opts) -> None:
+    try:
+        import numba
+
+        numba.set_num_threads(1)  # the pool provides the parallelism
+    except Exception:  # pragma: no cover - numba missing or threading layer fixed
+        pass
+    _W.update(layout=layout, camera=camera, size=size, folder=Path(folder), jpg=jpg_opts)
+
+
+def _worker_render(chunk: list[tuple[int, str, tuple[float, float, float]]]) -> int:
+    from .render import render
+
+    for _, name, pose in chunk:
+        bgr, depth, _ = render(_W["layout"], _W["camera"], np.asarray(pose), _W["size"])
+        _store(_W["folder"], name, bgr, depth, _W["jpg"])
+    return len(chunk)
+
+
+def _render_with_pool(layout, scene: Scene, names, folder: Path, size, jpg_opts, workers: int, progress) -> bool:
+    """Render and store every frame in a spawn process pool, chunk by chunk.
+
+    False when the pool cannot run (e.g. a ``__main__`` that spawn cannot re-import, or a
+    worker killed): the caller then renders in-process.
+    """
+    import multiprocessing as mp
+    import warnings
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        return _pool_run(layout, scene, names, folder, size, jpg_opts, workers, progress,
+                         mp, ProcessPoolExecutor, as_completed)
+    except (BrokenProcessPool, OSError) as exc:
+        warnings.warn(f"avd_writer: process pool failed ({type(exc).__name__}: {exc}); rendering in-process",
+                      RuntimeWarning, stacklevel=3)
+        return False
+
+
+def _pool_run(layout, scene, names, folder, size, jpg_opts, workers, progress, mp, ProcessPoolExecutor,
+              as_completed) -> bool:
+    items = [(i, names[i], tuple(float(v) for v in scene.poses[i])) for i in range(scene.n)]
+    chunks = [items[k:k + _CHUNK] for k in range(0, len(items), _CHUNK)]
+    done = 0
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+                             initargs=(layout, scene.camera, size, str(folder), jpg_opts)) as pool:
+        futures = [pool.submit(_worker_render, c) for c in chunks]
+        try:
+            for f in as_completed(futures):
+                done += f.result()
+                if progress is not None:
+                    progress(done, scene.n)
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+    return True
+
+
+def write_scene(scene: Scene, scene_dir: Path | str, *, image_size: tuple[int, int] = (320, 180),
+                progress: Progress | None = None, scale: int = DEFAULT_SCALE, prefix: str = DEFAULT_PREFIX,
+                overwrite: bool = True, jpeg_quality: int = 92, workers: int = 2) -> Path:
+    """Write ``scene`` as the AVD-format folder ``scene_dir`` (module docstring); returns it.
+
+    ``progress(done, total)`` is called as images are written. An existing ``scene_dir`` is
+    replaced when ``overwrite`` (only once the new one is complete), else a DatasetError.
+    Rendering uses ``workers`` processes (one numba thread each) when the scene has a
+    layout and at least :data:`POOL_MIN_IMAGES` poses; 1 renders in this process.
+    """
+    import cv2
+    import scipy.io
+
+    from avskit.pose_graph import distances_to
+
+    scene_dir = Path(scene_dir)
+    root = scene_dir.parent
+    root.mkdir(parents=True, exist_ok=True)
+    if scene_dir.exists() and not overwrite:
+        raise DatasetError(f"{scene_dir} exists (overwrite=False)")
+    W, H = (int(v) for v in image_size)
+    if W <= 0 or H <= 0:
+        raise DatasetError(f"image size must be positive, got {W}x{H}")
+    names = image_names_for(scene, prefix)
+    instances = _instances(scene)
+    # check the id map before any work: a clash must not leave anything behind
+    idmap = root / "instance_id_map.txt"
+    if idmap.exists():
+        have = read_instance_id_map(idmap)
+        for iid, nm in instances.items():
+            if nm in have and have[nm] != iid:
+                raise DatasetError(f"{idmap}: {nm} has id {have[nm]}, scene {scene.name!r} gives it {iid}")
+        by_id = {v: k for k, v in have.items()}
+        for iid, nm in instances.items():
+            if iid in by_id and by_id[iid] != nm:
+                raise DatasetError(f"{idmap}: id {iid} is {by_id[iid]}, scene {scene.name!r} gives it to {nm}")
+    frame = _frame_fn(scene, (W, H))
+    tmp = Path(tempfile.mkdtemp(prefix=f".{scene_dir.name}.tmp-", dir=str(root)))
+    old = None
+    try:
+        (tmp / "jpg_rgb").mkdir()
+        (tmp / "high_res_depth").mkdir()
+        (tmp / "AVDB").mkdir()
+        total = scene.n
+        jpg_opts = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)]
+        layout = scene.meta.get("layout")
+        pooled = False
+        if layout is not None and workers > 1 and total >= POOL_MIN_IMAGES:
+            pooled = _render_with_pool(layout, scene, names, tmp, (W, H), jpg_opts, workers, progress)
+        if not pooled:
+            for i in range(total):
+                bgr, depth = frame(i)
+                _store(tmp, names[i], bgr, depth, jpg_opts)
+                if progress is not None:
+                    progress(i + 1, total)
+
+        _json(tmp / "annotations.json", annotations_dict(scene, names))
+        scipy.io.savemat(str(tmp / "image_structs.mat"),
+                         {"image_structs": image_structs_array(scene, names, scale),
+                          "scale": np.array([[int(scale)]], dtype=np.int32)})
+        (tmp / "present_instance_names.txt").write_text("".join(f"{nm}\n" for nm in instances.values()))
+        cam = scene.camera
+        (tmp / "cameras.txt").write_text(
+            "# Camera list with one line of data per camera:\n"
+            "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n# Number of cameras: 1\n"
+            f"1 PINHOLE {cam.width} {cam.height} {cam.fx!r} {cam.fy!r} {cam.cx!r} {cam.cy!r}\n")
+
+        # AVDB benchmark files
+        tids = sorted(scene.targets)
+        (tmp / "AVDB" / "instances_for_AOS.txt").write_text(
+            "".join(f"{tid} {scene.targets[tid].name}\n" for tid in tids))
+        _json(tmp / "AVDB" / "AOS_initial_positions.json",
+              {str(t): [names[int(s)] for s in scene.targets[t].starts] for t in tids})
+        _json(tmp / "AVDB" / "destination_images.json",
+              {str(t): [names[int(d)] for d in scene.targets[t].destinations] for t in tids})
+        spl = {}
+        for t in tids:
+            d = distances_to(scene.next_pose, scene.targets[t].destinations)
+            spl[str(t)] = {names[int(s)]: [int(d[s]), int(d[s])] for s in scene.targets[t].starts}
+        _json(tmp / "AVDB" / "shortest_path_lengths.json", spl)
+        _json(tmp / "AVDB" / "object_locations.json",
+              {str(t): [float(v) for v in avd_world_mm(scene.targets[t].position)] for t in tids})
+        cams = np.column_stack([scene.poses[:, :2], np.full(scene.n, cam.mount_height)])
+        pos_mm = avd_world_mm(cams)
+        _json(tmp / "AVDB" / "image_positions.json",
+              {nm: [float(v) for v in pos_mm[i]] for i, nm in enumerate(names)})
+
+        # target views of every object instance
+        for iid, nm in instances.items():
+            if scene.meta.get("layout") is not None:
+                from .frames import target_views
+
+                views = target_views(scene.meta["layout"], scene.camera, iid)
+            else:
+                views = _frame_target_views(scene, iid, frame, (W, H))
+            if views:
+                vd = tmp / "target_views" / nm
+                vd.mkdir(parents=True, exist_ok=True)
+                for j, v in enumerate(views):
+                    cv2.imwrite(str(vd / f"{nm}_{j + 1}.jpg"), v, [cv2.IMWRITE_JPEG_QUALITY, 95])
+
+        layout = scene.meta.get("layout")
+        meta = {"name": scene.name, "difficulty": scene.difficulty, "mount_height": float(cam.mount_height),
+                "source": scene.source, "image_size": [W, H], "scale": int(scale), "avd_frame": "y_down"}
+        if layout is not None:
+            meta["generator"] = {"difficulty": getattr(layout, "difficulty", None), "seed": getattr(layout, "seed", None)}
+        for key in ("floor_map", "visibility"):  # the map rule's parameters, so the loader rebuilds the same map
+            val = scene.meta.get(key)
+            if is_dataclass(val):
+                meta[key] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(val).items()}
+        _json(tmp / META_FILE, meta)
+
+        # publish: swap in the finished folder, then merge the root's id map
+        if scene_dir.exists():
+            old = root / f".{scene_dir.name}.old-{os.getpid()}"
+            os.rename(scene_dir, old)
+        os.rename(tmp, scene_dir)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        merge_instance_id_map(root, instances)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        if old is not None and old.exists() and not scene_dir.exists():
+            os.rename(old, scene_dir)  # crashed between the two renames: put the old scene back
+        raise
+    return scene_dir
+
+
+__all__ = ["write_scene", "image_names_for", "image_structs_array", "annotations_dict", "merge_instance_id_map",
+           "avd_world_mm", "DEFAULT_SCALE", "DEFAULT_PREFIX"]
