@@ -105,11 +105,14 @@ class Target:
 
 @runtime_checkable
 class FrameSource(Protocol):
-    """Lazy per-pose images at ``camera`` resolution.
+    """Lazy per-pose images, at the size they are stored.
 
     ``bgr(i)``: H×W×3 uint8 as OpenCV reads a JPEG; ``depth(i)``: H×W uint16 millimetres
-    (0 = missing); ``target_views(instance_id)``: the target's view crops (BGR) that a
-    target-driven detector is given (empty list when the dataset has none).
+    (0 = missing), registered to the RGB; ``target_views(instance_id)``: the target's view
+    crops (BGR) that a target-driven detector is given (empty list when there are none).
+    Images may be smaller than the Scene's ``camera`` (AVD users keep halved copies; the
+    synthetic scenes are rendered small): boxes and intrinsics scale by
+    ``W / camera.width`` and ``H / camera.height``.
     """
 
     def bgr(self, pose: int) -> np.ndarray: ...
