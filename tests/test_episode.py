@@ -32,19 +32,23 @@ def test_success_rate_with_gt_is_high_on_tiny(tiny_scene):
 
 
 class FalsePositiveDetector(Detector):
-    """Always reports the target at location 4 (far from the true one)."""
+    """Reports the target at the first location in view that is not the true one."""
 
     name = "fp-test"
 
     def detect(self, scene, pose, target):
-        return [Detection((0, 0, 10, 10), 0.99, target.instance_id, tuple(scene.locations[4]), 4)]
+        wrong = [j for j in np.flatnonzero(scene.L[pose]) if j != target.location]
+        if not wrong:
+            return []
+        j = int(wrong[0])
+        return [Detection((0, 0, 10, 10), 0.99, target.instance_id, tuple(scene.locations[j]), j)]
 
 
 def test_localisation_error_when_exit_without_target_in_view(tiny_scene):
     spec, comps = build_components("pomp", planner="random")
     comps.detector = FalsePositiveDetector()
     t = tiny_scene.targets[1]
-    start = int(np.flatnonzero(~tiny_scene.L[:, t.location])[0])
+    start = int(np.flatnonzero(~tiny_scene.L[:, t.location] & tiny_scene.L.any(axis=1))[0])
     rec = run_episode(tiny_scene, t, start, comps, seed=0)
     assert rec.exit_reason == "termination" and rec.exploration_length == 0
     assert not rec.success and rec.error_type == "localisation"

@@ -56,3 +56,23 @@ class Layout:
         lo = np.array([b.lo for b in self.boxes], dtype=np.float64).reshape(-1, 3)
         hi = np.array([b.hi for b in self.boxes], dtype=np.float64).reshape(-1, 3)
         return lo, hi
+
+
+def layout_to_dict(layout: Layout) -> dict:
+    """A JSON-able dict of a layout (round-trips with :func:`layout_from_dict`)."""
+    return {
+        "difficulty": layout.difficulty, "seed": int(layout.seed), "bounds": [float(v) for v in layout.bounds],
+        "wall_height": float(layout.wall_height), "light_seed": int(layout.light_seed),
+        "rooms": [[float(v) for v in r] for r in layout.rooms],
+        "boxes": [{"kind": b.kind, "center": [float(v) for v in b.center], "size": [float(v) for v in b.size],
+                   "color": [float(v) for v in b.color], "texture": int(b.texture),
+                   "instance_id": int(b.instance_id), "name": b.name} for b in layout.boxes],
+    }
+
+
+def layout_from_dict(d: dict) -> Layout:
+    """The inverse of :func:`layout_to_dict`."""
+    boxes = [Box3D(b["kind"], np.array(b["center"], float), np.array(b["size"], float), np.array(b["color"], float),
+                   int(b.get("texture", 0)), int(b.get("instance_id", 0)), b.get("name", "")) for b in d["boxes"]]
+    return Layout(d["difficulty"], int(d["seed"]), tuple(d["bounds"]), float(d["wall_height"]), boxes,
+                  [tuple(r) for r in d.get("rooms", [])], int(d.get("light_seed", 0)))
