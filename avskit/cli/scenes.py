@@ -120,7 +120,7 @@ def generate(
     with Progress(TextColumn("[bold]writing"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
                   console=err, disable=not err.is_terminal) as prog:
         task = prog.add_task("images", total=scene.n)
-        path = write_scene(scene, target, image_size=size, overwrite=overwrite,
+        path = write_scene(scene, target, image_size=size, overwrite=overwrite, workers=2,
                            progress=lambda done, total: prog.update(task, completed=done))
     typer.echo(f"wrote {path} ({scene.n} images at {size[0]}x{size[1]}, {len(scene.targets)} targets)")
 

@@ -10,7 +10,7 @@ from avskit.scene import Scene
 
 
 def destination_pose(scene: Scene, location: int, from_pose: int, *, facing_tol: float = math.radians(15),
-                     min_distance: float = 0.5) -> int | None:
+                     min_distance: float = 0.6) -> int | None:
     """The pose closest to ``location`` that has it in view and faces it, reachable from
     ``from_pose``; ``None`` if no pose sees it.
 

@@ -16,7 +16,7 @@ class DockingOptions:
     ``min_distance``: preferred minimum distance of the destination pose (m)."""
 
     facing_tol_deg: float = 15.0
-    min_distance: float = 0.5
+    min_distance: float = 0.6
 
 
 def _plan(env, location: int, opts: DockingOptions):

@@ -308,13 +308,15 @@ def _pool_run(layout, scene, names, folder, size, jpg_opts, workers, progress, m
 
 def write_scene(scene: Scene, scene_dir: Path | str, *, image_size: tuple[int, int] = (320, 180),
                 progress: Progress | None = None, scale: int = DEFAULT_SCALE, prefix: str = DEFAULT_PREFIX,
-                overwrite: bool = True, jpeg_quality: int = 92, workers: int = 2) -> Path:
+                overwrite: bool = True, jpeg_quality: int = 92, workers: int = 1) -> Path:
     """Write ``scene`` as the AVD-format folder ``scene_dir`` (module docstring); returns it.
 
     ``progress(done, total)`` is called as images are written. An existing ``scene_dir`` is
     replaced when ``overwrite`` (only once the new one is complete), else a DatasetError.
     Rendering uses ``workers`` processes (one numba thread each) when the scene has a
-    layout and at least :data:`POOL_MIN_IMAGES` poses; 1 renders in this process.
+    layout and at least :data:`POOL_MIN_IMAGES` poses; 1 (the default) renders in this
+    process. A spawn pool re-imports the caller's ``__main__``, so only callers that know
+    it is guarded (the ``avskit`` console script) should ask for more.
     """
     import cv2
     import scipy.io
