@@ -37,7 +37,10 @@ def load_scene(name: str, dataset_root: str | None = None, source: str | None = 
             continue  # needs options (e.g. a dataset root)
         if src.has_scene(name):
             return src.load(name)
-        known += [s["name"] for s in src.list_scenes()]
+        try:
+            known += [s["name"] for s in src.list_scenes()]
+        except AvskitError:
+            continue  # e.g. a source whose default root does not exist
     raise AvskitError(f"unknown scene {name!r}; known scenes: {', '.join(known) or '(none)'}"
                       " (AVD scenes need --dataset-root)")
 

@@ -1,0 +1,196 @@
+"""Figures from episode records (matplotlib, Agg backend, PNG).
+
+* :func:`plot_success_by_path_length` — SR and SPL against the episode's shortest path
+  length (binned), one line per method, one column per difficulty plus "all" (paper
+  Fig. 6).
+* :func:`plot_errors` — failures by type (localisation / docking / other) per method, as
+  a percentage of that method's episodes (paper Fig. 7).
+
+matplotlib is imported inside the functions so that importing this module is free.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from .metrics import ERROR_TYPES, spl_term
+from .results import DIFFICULTY_ORDER, difficulties_of, method_order
+
+SUCCESS_FIG = "fig_success_by_path_length.png"
+ERRORS_FIG = "fig_errors.png"
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def path_length_bins(lengths: list[int], n_bins: int = 6) -> list[tuple[int, int]]:
+    """Integer bins [lo, hi] holding about equal numbers of episodes (at most ``n_bins``).
+
+    Shortest path lengths are skewed (many short episodes, a long tail): equal-count bins
+    keep every bar meaningful. Consecutive bins are contiguous: ``lo = previous hi + 1``.
+    """
+    ls = sorted(l for l in lengths if l >= 0)
+    if not ls:
+        return []
+    values, counts = [], []
+    for l in ls:
+        if values and values[-1] == l:
+            counts[-1] += 1
+        else:
+            values.append(l)
+            counts.append(1)
+    target = len(ls) / max(1, n_bins)
+    bins: list[tuple[int, int]] = []
+    lo, acc = values[0], 0
+    for i, (v, c) in enumerate(zip(values, counts)):
+        acc += c
+        last = i == len(values) - 1
+        if last or (acc >= target and len(bins) < n_bins - 1):
+            bins.append((lo, v))
+            if not last:
+                lo, acc = v + 1, 0
+    return bins
+
+
+def _mean_se(xs: list[float]) -> tuple[float, float]:
+    if not xs:
+        return float("nan"), float("nan")
+    m = sum(xs) / len(xs)
+    if len(xs) < 2:
+        return m, 0.0
+    var = sum((x - m) ** 2 for x in xs) / (len(xs) - 1)
+    return m, math.sqrt(var / len(xs))
+
+
+def _path(r: dict) -> int:
+    return int(r["path_length"]) if "path_length" in r else len(r["actions"])
+
+
+def plot_success_by_path_length(records: list[dict], path: str | Path, *,
+                                difficulties: dict[str, str] | None = None,
+                                methods: list[str] | None = None, n_bins: int = 6) -> Path:
+    """Fig. 6: rows SR / SPL, columns difficulty…, all; x = shortest path length bin
+    (equal-count bins over all episodes, the same in every panel)."""
+    plt = _plt()
+    difficulties = difficulties or difficulties_of(records)
+    methods = methods or method_order(records)
+    present = sorted({difficulties.get(r["scene"], "other") for r in records},
+                     key=lambda d: (DIFFICULTY_ORDER.index(d) if d in DIFFICULTY_ORDER else 9, d))
+    panels = present + (["all"] if len(present) > 1 else [])
+    bins = path_length_bins([int(r["shortest_path_length"]) for r in records], n_bins)
+    ncol = max(1, len(panels))
+    fig, axes = plt.subplots(2, ncol, figsize=(4.2 * ncol + 0.8, 7.2), squeeze=False, sharey="row")
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    width = 0.8 / max(1, len(methods))
+    for c, panel in enumerate(panels):
+        recs = [r for r in records if panel == "all" or difficulties.get(r["scene"], "other") == panel]
+        # episodes per bin (unique scene/target/start, whatever the number of methods)
+        counts = []
+        for lo, hi in bins:
+            counts.append(len({(r["scene"], r["target"], r["start"]) for r in recs
+                               if lo <= r["shortest_path_length"] <= hi}))
+        for mi, m in enumerate(methods):
+            mrecs = [r for r in recs if r["method"] == m]
+            for row, metric in enumerate(("SR", "SPL")):
+                xs, ys, es = [], [], []
+                for bi, (lo, hi) in enumerate(bins):
+                    b = [r for r in mrecs if lo <= r["shortest_path_length"] <= hi]
+                    if not b:
+                        continue
+                    vals = ([float(r["success"]) for r in b] if metric == "SR" else
+                            [spl_term(bool(r["success"]), int(r["shortest_path_length"]), _path(r)) for r in b])
+                    mean, se = _mean_se(vals)
+                    xs.append(bi + (mi - (len(methods) - 1) / 2) * width)
+                    ys.append(mean)
+                    es.append(se)
+                ax = axes[row][c]
+                ax.bar(xs, ys, width=width * 0.95, yerr=es, capsize=2, color=colors[mi % len(colors)],
+                       label=m if (row == 0 and c == 0) else None, error_kw={"elinewidth": 0.8})
+        for row, metric in enumerate(("SR", "SPL")):
+            ax = axes[row][c]
+            ax.set_ylim(0, 1.05)
+            ax.set_xlim(-0.5, len(bins) - 0.5)
+            ax.set_xticks(range(len(bins)))
+            ax.set_xticklabels([(f"{lo}" if lo == hi else f"{lo}–{hi}") + f"\nn={n}"
+                                for (lo, hi), n in zip(bins, counts)], fontsize=8)
+            ax.grid(axis="y", alpha=0.3)
+            if row == 0:
+                n_ep = len({(r["scene"], r["target"], r["start"]) for r in recs})
+                ax.set_title(f"{panel.capitalize()} ({n_ep} episodes)")
+            if row == 1:
+                ax.set_xlabel("shortest path length (moves)")
+            if c == 0:
+                ax.set_ylabel({"SR": "success rate (SR)", "SPL": "SPL"}[metric])
+    fig.suptitle("Success and SPL by the episode's shortest path length (mean ± s.e.)")
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(methods), 6), frameon=False,
+               title="method")
+    fig.tight_layout(rect=(0, 0.07, 1, 0.96))
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_errors(records: list[dict], path: str | Path, *, methods: list[str] | None = None) -> Path:
+    """Fig. 7: % of episodes failed, by error type, grouped bars per method."""
+    plt = _plt()
+    methods = methods or method_order(records)
+    counts = {m: {e: 0 for e in ERROR_TYPES} for m in methods}
+    n = {m: 0 for m in methods}
+    for r in records:
+        if r["method"] not in counts:
+            continue
+        n[r["method"]] += 1
+        if not r["success"]:
+            counts[r["method"]][r.get("error_type") or "other"] += 1
+    fig, ax = plt.subplots(figsize=(min(11.0, 4.5 + 1.1 * len(methods)), 4.6))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    width = 0.8 / max(1, len(methods))
+    top = 0.0
+    for mi, m in enumerate(methods):
+        pct = [100.0 * counts[m][e] / n[m] if n[m] else 0.0 for e in ERROR_TYPES]
+        top = max([top] + pct)
+        xs = [i + (mi - (len(methods) - 1) / 2) * width for i in range(len(ERROR_TYPES))]
+        bars = ax.bar(xs, pct, width=width * 0.95, color=colors[mi % len(colors)],
+                      label=f"{m} (failed {100.0 * sum(counts[m].values()) / n[m]:.0f}% of {n[m]})" if n[m] else m)
+        for b, p in zip(bars, pct):
+            ax.annotate(f"{p:.1f}%" if p < 10 else f"{p:.0f}%", (b.get_x() + b.get_width() / 2, b.get_height()),
+                        ha="center", va="bottom", fontsize=7, xytext=(0, 1), textcoords="offset points")
+    ax.set_xticks(range(len(ERROR_TYPES)))
+    ax.set_xticklabels([e.capitalize() for e in ERROR_TYPES])
+    ax.set_xlabel("error type")
+    ax.set_ylabel("% of the method's episodes")
+    ax.set_ylim(0, max(5.0, top * 1.2))
+    ax.set_title("Failures by type")
+    ax.grid(axis="y", alpha=0.3)
+    ax.legend(fontsize=8, frameon=False)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def write_figures(out_dir: str | Path, records: list[dict] | None = None,
+                  run_info: dict | None = None) -> list[Path]:
+    """Both figures into ``out_dir``; returns their paths."""
+    from .results import load_records, read_run_info
+
+    out_dir = Path(out_dir)
+    if records is None:
+        records = load_records(out_dir / "episodes.jsonl")
+    if run_info is None:
+        run_info = read_run_info(out_dir)
+    if not records:
+        return []
+    diffs = difficulties_of(records, run_info)
+    methods = method_order(records, run_info)
+    return [plot_success_by_path_length(records, out_dir / SUCCESS_FIG, difficulties=diffs, methods=methods),
+            plot_errors(records, out_dir / ERRORS_FIG, methods=methods)]

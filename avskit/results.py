@@ -1,0 +1,269 @@
+"""Result tables from episode records: ``summary.md`` and ``summary.csv``.
+
+Laid out like the paper's Table 3: one row per scene grouped by difficulty, an ``Avg.``
+row per difficulty and an overall ``Average`` row; for each method SR, APL and SPL with
+± standard error. As in the paper, the averages are means over *scenes* (a scene with
+many episodes does not weigh more); their standard error is propagated from the scenes'
+(√Σse²/m). A pooled row (all episodes together) follows. Then the error-type breakdown
+(localisation / docking / other, the paper's Fig. 7) per method.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable
+
+from .metrics import ERROR_TYPES, summarise
+
+DIFFICULTY_ORDER = ("easy", "medium", "hard")
+
+
+@dataclass(frozen=True)
+class Stats:
+    """SR / APL / SPL with standard errors for one cell of the table."""
+
+    n: int
+    sr: float
+    sr_se: float
+    apl: float
+    apl_se: float
+    spl: float
+    spl_se: float
+    errors: dict
+
+    @classmethod
+    def of(cls, records: list[dict]) -> "Stats":
+        s = summarise(records)
+        return cls(s.n, s.sr, s.sr_se, s.apl, s.apl_se, s.spl, s.spl_se, dict(s.errors))
+
+    @classmethod
+    def macro(cls, parts: list["Stats"]) -> "Stats":
+        """Mean over scenes; SE = √Σse²/m over the scenes that have the value."""
+
+        def avg(vals, ses):
+            pairs = [(v, s) for v, s in zip(vals, ses) if not math.isnan(v)]
+            if not pairs:
+                return float("nan"), float("nan")
+            m = sum(v for v, _ in pairs) / len(pairs)
+            if any(math.isnan(s) for _, s in pairs):
+                return m, float("nan")
+            return m, math.sqrt(sum(s * s for _, s in pairs)) / len(pairs)
+
+        sr, sr_se = avg([p.sr for p in parts], [p.sr_se for p in parts])
+        apl, apl_se = avg([p.apl for p in parts], [p.apl_se for p in parts])
+        spl, spl_se = avg([p.spl for p in parts], [p.spl_se for p in parts])
+        errors = {e: sum(p.errors.get(e, 0) for p in parts) for e in ERROR_TYPES}
+        return cls(sum(p.n for p in parts), sr, sr_se, apl, apl_se, spl, spl_se, errors)
+
+
+@dataclass(frozen=True)
+class Row:
+    level: str  # "scene", "difficulty", "overall", "pooled"
+    difficulty: str
+    scene: str
+    cells: dict  # method → Stats (missing: no episodes)
+
+
+@dataclass
+class Table:
+    methods: list[str]
+    rows: list[Row]
+    errors: dict  # method → {"n", "failures", error type → count}
+
+
+def load_records(path: str | Path) -> list[dict]:
+    """All complete episode records of an ``episodes.jsonl`` (a torn last line is skipped)."""
+    from .evaluation import read_jsonl
+
+    return read_jsonl(Path(path))[0]
+
+
+def read_run_info(out_dir: str | Path) -> dict:
+    p = Path(out_dir) / "run.json"
+    try:
+        return json.loads(p.read_text()) if p.exists() else {}
+    except ValueError:
+        return {}
+
+
+def difficulties_of(records: Iterable[dict], run_info: dict | None = None) -> dict[str, str]:
+    """Scene → difficulty from run.json, else from the scene name; ``other`` if unknown."""
+    from .evaluation import _difficulty_from_name
+
+    known = ((run_info or {}).get("config") or {}).get("scenes", {})
+    out = {}
+    for r in records:
+        s = r["scene"]
+        if s not in out:
+            d = (known.get(s) or {}).get("difficulty") or _difficulty_from_name(s)
+            out[s] = d or "other"
+    return out
+
+
+def method_order(records: Iterable[dict], run_info: dict | None = None) -> list[str]:
+    order = list((((run_info or {}).get("config") or {}).get("methods") or {}).keys())
+    present = []
+    for r in records:
+        if r["method"] not in present:
+            present.append(r["method"])
+    return [m for m in order if m in present] + [m for m in present if m not in order]
+
+
+def _diff_key(d: str) -> tuple:
+    return (DIFFICULTY_ORDER.index(d) if d in DIFFICULTY_ORDER else len(DIFFICULTY_ORDER), d)
+
+
+def build_table(records: list[dict], difficulties: dict[str, str] | None = None,
+                methods: list[str] | None = None) -> Table:
+    """Group records by (method, scene) and compute every row of the summary."""
+    difficulties = difficulties or difficulties_of(records)
+    methods = methods or method_order(records)
+    by: dict[tuple[str, str], list[dict]] = {}
+    for r in records:
+        by.setdefault((r["method"], r["scene"]), []).append(r)
+    scenes = sorted({r["scene"] for r in records}, key=lambda s: (_diff_key(difficulties.get(s, "other")), s))
+    rows: list[Row] = []
+    per_scene: dict[str, dict[str, Stats]] = {}
+    for s in scenes:
+        cells = {m: Stats.of(by[(m, s)]) for m in methods if (m, s) in by}
+        per_scene[s] = cells
+    diffs = sorted({difficulties.get(s, "other") for s in scenes}, key=_diff_key)
+    for d in diffs:
+        ds = [s for s in scenes if difficulties.get(s, "other") == d]
+        for s in ds:
+            rows.append(Row("scene", d, s, per_scene[s]))
+        avg = {m: Stats.macro([per_scene[s][m] for s in ds if m in per_scene[s]]) for m in methods
+               if any(m in per_scene[s] for s in ds)}
+        rows.append(Row("difficulty", d, "Avg.", avg))
+    overall = {m: Stats.macro([per_scene[s][m] for s in scenes if m in per_scene[s]]) for m in methods}
+    rows.append(Row("overall", "", "Average", overall))
+    pooled = {m: Stats.of([r for r in records if r["method"] == m]) for m in methods}
+    rows.append(Row("pooled", "", "All episodes (pooled)", pooled))
+    errors = error_breakdown(records, methods)
+    return Table(methods, rows, errors)
+
+
+def error_breakdown(records: Iterable[dict], methods: list[str]) -> dict:
+    """Per method: episodes, failures and failures by type (the paper's Fig. 7)."""
+    out = {m: {"n": 0, "failures": 0, **{e: 0 for e in ERROR_TYPES}} for m in methods}
+    for r in records:
+        m = out.setdefault(r["method"], {"n": 0, "failures": 0, **{e: 0 for e in ERROR_TYPES}})
+        m["n"] += 1
+        if not r["success"]:
+            m["failures"] += 1
+            e = r.get("error_type") or "other"
+            m[e] = m.get(e, 0) + 1
+    return out
+
+
+# --------------------------------------------------------------------------- formatting
+def _fmt(v: float, se: float, digits: int) -> str:
+    if math.isnan(v):
+        return "–"
+    if math.isnan(se):
+        return f"{v:.{digits}f}"
+    return f"{v:.{digits}f} ± {se:.{digits}f}"
+
+
+def _best(row: Row, attr: str, lower: bool):
+    vals = [(getattr(c, attr), m) for m, c in row.cells.items() if not math.isnan(getattr(c, attr))]
+    if len(vals) < 2:
+        return None
+    best = min(vals)[0] if lower else max(vals)[0]
+    return {m for v, m in vals if v == best}
+
+
+def format_markdown(table: Table, run_info: dict | None = None, title: str = "avskit evaluation") -> str:
+    cfg = (run_info or {}).get("config") or {}
+    lines = [f"# {title}", ""]
+    if cfg.get("detector") is not None:
+        bits = [f"detector `{cfg.get('detector')}`", f"seed {cfg.get('seed')}", f"max moves {cfg.get('max_moves')}"]
+        if cfg.get("sims") is not None:
+            bits.append(f"{cfg['sims']} simulations")
+        if cfg.get("max_episodes") is not None:
+            bits.append(f"≤ {cfg['max_episodes']} episodes per scene")
+        lines += ["Configuration: " + ", ".join(bits) + " (full configuration in `run.json`).", ""]
+    n_total = sum(v["n"] for v in table.errors.values())
+    per_method = ", ".join(f"{m}: {table.errors[m]['n']}" for m in table.methods)
+    lines += [f"Episodes: {n_total} ({per_method}).", "",
+              "## SR ↑ / APL ↓ / SPL ↑ (mean ± standard error)", "",
+              "Avg. = mean over the scenes of a difficulty; Average = mean over all scenes (the "
+              "paper's convention); standard errors of averages propagated from the scenes'. "
+              "APL counts moves over successful episodes. Best value per row in bold.", ""]
+    head = ["Difficulty", "Scene", "N"]
+    for m in table.methods:
+        head += [f"{m} SR", f"{m} APL", f"{m} SPL"]
+    lines.append("| " + " | ".join(head) + " |")
+    lines.append("|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2)) + "|")
+    for row in table.rows:
+        ns = sorted({c.n for c in row.cells.values()})
+        n = str(ns[0]) if len(ns) == 1 else "/".join(str(row.cells[m].n) if m in row.cells else "0"
+                                                     for m in table.methods)
+        best = {a: _best(row, a, a == "apl") for a in ("sr", "apl", "spl")}
+        if row.level == "scene":
+            cells = [row.difficulty, row.scene, n]
+        elif row.level == "difficulty":
+            cells = [row.difficulty, "**Avg.**", n]
+        else:
+            cells = [f"**{row.scene}**", "", n]
+        for m in table.methods:
+            c = row.cells.get(m)
+            if c is None:
+                cells += ["–"] * 3
+                continue
+            for a, digits in (("sr", 2), ("apl", 2), ("spl", 2)):
+                txt = _fmt(getattr(c, a), getattr(c, a + "_se"), digits)
+                if best[a] and m in best[a] and txt != "–":
+                    txt = f"**{txt}**"
+                cells.append(txt)
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "## Failures by type (count, % of the method's episodes)", "",
+              "localisation: exploration ended with the target not in view; docking: the target "
+              "was in view at exit but the destination was not reached; other: step limit before "
+              "any exit, or an illegal move.", "",
+              "| Method | N | Failures | Localisation | Docking | Other |",
+              "|---|---:|---:|---:|---:|---:|"]
+    for m in table.methods:
+        e = table.errors[m]
+        pct = (lambda c: f"{c} ({100.0 * c / e['n']:.1f}%)" if e["n"] else str(c))
+        lines.append(f"| {m} | {e['n']} | {pct(e['failures'])} | {pct(e['localisation'])} | "
+                     f"{pct(e['docking'])} | {pct(e['other'])} |")
+    return "\n".join(lines) + "\n"
+
+
+CSV_FIELDS = ["method", "level", "difficulty", "scene", "n", "sr", "sr_se", "apl", "apl_se", "spl",
+              "spl_se", "err_localisation", "err_docking", "err_other"]
+
+
+def format_csv(table: Table) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(CSV_FIELDS)
+    for row in table.rows:
+        for m in table.methods:
+            c = row.cells.get(m)
+            if c is None:
+                continue
+            vals = [c.sr, c.sr_se, c.apl, c.apl_se, c.spl, c.spl_se]
+            w.writerow([m, row.level, row.difficulty, row.scene if row.level == "scene" else "", c.n]
+                       + ["" if math.isnan(v) else f"{v:.6g}" for v in vals]
+                       + [c.errors.get(e, 0) for e in ERROR_TYPES])
+    return buf.getvalue()
+
+
+def write_summary(out_dir: str | Path, records: list[dict] | None = None,
+                  run_info: dict | None = None) -> Table:
+    """Write ``summary.md`` and ``summary.csv`` into ``out_dir``; return the table."""
+    out_dir = Path(out_dir)
+    if records is None:
+        records = load_records(out_dir / "episodes.jsonl")
+    if run_info is None:
+        run_info = read_run_info(out_dir)
+    table = build_table(records, difficulties_of(records, run_info), method_order(records, run_info))
+    (out_dir / "summary.md").write_text(format_markdown(table, run_info))
+    (out_dir / "summary.csv").write_text(format_csv(table))
+    return table

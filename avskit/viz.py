@@ -1,0 +1,266 @@
+"""Step-by-step pictures of one episode on the floor map (the paper's Fig. 5).
+
+Each frame shows the grid map (occlusion / empty / candidate cells), the belief as a
+heat map over candidate locations (left: histogram of the particles; right, when the
+termination rule exposes it: PD's probability R), the FOV of the current pose
+(``scene.L[pose]``), the trajectory so far, the true target (ground truth, drawn for the
+reader only) and this step's detections (true positive / false positive). Frames are
+written as PNG and, optionally, as an animated GIF.
+
+The episode is run with :func:`avskit.episode.run_episode` and its ``on_step`` hook; the
+seed is :func:`avskit.episode.episode_seed` of the global seed, so ``avskit viz --seed S``
+shows exactly the episode that ``avskit eval --seed S`` recorded.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .scene import Cell, Scene, Target
+
+#: a detection whose map point lies within this distance (m) of the target is a true positive
+TP_RADIUS = 0.5
+
+
+@dataclass
+class Snapshot:
+    """What one frame shows (copied out of the hook's dict)."""
+
+    phase: str
+    pose: int
+    moves: int
+    trajectory: list[int]
+    particles: np.ndarray | None
+    R: np.ndarray | None
+    tau: float | None
+    detections: list[tuple[float, float, bool]] = field(default_factory=list)  # x, y, is_tp
+
+
+@dataclass
+class VizResult:
+    out: Path
+    frames: list[Path]
+    gif: Path | None
+    record: object
+
+
+class _Recorder:
+    def __init__(self, scene: Scene, target: Target, start: int) -> None:
+        self.scene, self.target = scene, target
+        self.traj = [int(start)]
+        self.snaps: list[Snapshot] = []
+        self.last_particles = None
+        self.last_R = None
+        self.tau = None
+
+    def __call__(self, step: dict) -> None:
+        pose = int(step["pose"])
+        if step["phase"] == "explore" and self.snaps:
+            self.traj.append(pose)
+        term = step.get("termination") or {}
+        R = term.get("R")
+        if R is not None:
+            self.last_R = np.array(R, dtype=float, copy=True)
+            self.tau = term.get("tau", self.tau)
+        if step.get("particles") is not None:
+            self.last_particles = np.array(step["particles"], copy=True)
+        dets = []
+        obs = step.get("observation")
+        if obs is not None:
+            tp = np.asarray(self.target.position[:2], dtype=float)
+            for d in obs.detections:
+                if d.point is None:
+                    continue
+                x, y = float(d.point[0]), float(d.point[1])
+                is_tp = (d.location == self.target.location) or np.hypot(x - tp[0], y - tp[1]) <= TP_RADIUS
+                dets.append((x, y, bool(is_tp)))
+        if step["phase"] == "explore":
+            self.snaps.append(Snapshot("explore", pose, int(step["moves"]), list(self.traj),
+                                       self.last_particles, self.last_R, self.tau, dets))
+
+
+def _cells_image(scene: Scene) -> np.ndarray:
+    colors = {Cell.EMPTY: (1.0, 1.0, 1.0), Cell.OCCLUSION: (0.25, 0.25, 0.28), Cell.CANDIDATE: (0.93, 0.87, 0.74)}
+    cells = scene.grid.cells
+    img = np.ones(cells.shape + (3,))
+    for c, rgb in colors.items():
+        img[cells == int(c)] = rgb
+    return img
+
+
+def _location_cells(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    rc = scene.grid.world_to_cell(scene.locations)
+    h, w = scene.grid.shape
+    return np.clip(rc[:, 0], 0, h - 1), np.clip(rc[:, 1], 0, w - 1)
+
+
+def _heat(scene: Scene, rows, cols, values: np.ndarray | None) -> np.ndarray:
+    img = np.full(scene.grid.shape, np.nan)
+    if values is None:
+        return np.ma.masked_invalid(img)
+    filled = np.full(scene.grid.shape, -np.inf)
+    np.maximum.at(filled, (rows, cols), values.astype(float))
+    img[np.isfinite(filled)] = filled[np.isfinite(filled)]
+    img[img <= 0] = np.nan
+    return np.ma.masked_invalid(img)
+
+
+class _Renderer:
+    """One matplotlib figure, updated in place for every frame (fast)."""
+
+    def __init__(self, scene: Scene, target: Target, start: int, title: str, with_R: bool) -> None:
+        import matplotlib
+
+        matplotlib.use("Agg", force=True)
+        import matplotlib.pyplot as plt
+
+        self.plt = plt
+        self.scene, self.target = scene, target
+        self.rows, self.cols = _location_cells(scene)
+        g = scene.grid
+        h, w = g.shape
+        self.extent = (g.origin[0], g.origin[0] + w * g.resolution, g.origin[1], g.origin[1] + h * g.resolution)
+        npan = 2 if with_R else 1
+        aspect = (self.extent[1] - self.extent[0]) / max(1e-9, self.extent[3] - self.extent[2])
+        pw = 5.0
+        ph = max(3.0, min(8.0, pw / max(aspect, 1e-3)))
+        self.fig, axes = plt.subplots(1, npan, figsize=(pw * npan + 0.6, ph + 1.3), squeeze=False)
+        self.axes = list(axes[0])
+        self.title = self.fig.suptitle(title, fontsize=10)
+        bg = _cells_image(scene)
+        self.heat, self.fov, self.traj, self.cur, self.tp, self.fp, self.cbar = [], [], [], [], [], [], []
+        names = ["belief: particles per location"] + (["PD probability R"] if with_R else [])
+        cmaps = ["viridis", "magma_r"]
+        for i, ax in enumerate(self.axes):
+            ax.imshow(bg, origin="lower", extent=self.extent, interpolation="nearest")
+            hm = ax.imshow(np.ma.masked_all(g.shape), origin="lower", extent=self.extent,
+                           interpolation="nearest", cmap=cmaps[i], alpha=0.9, vmin=0, vmax=1)
+            self.heat.append(hm)
+            from mpl_toolkits.axes_grid1 import make_axes_locatable
+
+            ax.set_aspect("equal")
+            cax = make_axes_locatable(ax).append_axes("right", size="4%", pad=0.08)
+            cb = self.fig.colorbar(hm, cax=cax)  # as tall as the map
+            cb.set_label("fraction of particles" if i == 0 else "R", fontsize=8)
+            self.cbar.append(cb)
+            self.fov.append(ax.scatter([], [], s=14, facecolors="none", edgecolors="deepskyblue",
+                                       linewidths=0.8, label="FOV (visible locations)"))
+            self.traj.append(ax.plot([], [], "-", color="tab:blue", lw=1.5, alpha=0.8, label="trajectory")[0])
+            sp = scene.poses[start]
+            ax.scatter([sp[0]], [sp[1]], marker="o", s=40, c="tab:blue", zorder=4, label="start")
+            tpos = target.position
+            ax.scatter([tpos[0]], [tpos[1]], marker="*", s=180, c="gold", edgecolors="black",
+                       linewidths=0.8, zorder=5, label="true target")
+            dst = scene.poses[np.asarray(target.destinations, dtype=int)]
+            ax.scatter(dst[:, 0], dst[:, 1], marker="s", s=10, c="limegreen", zorder=3,
+                       label="destination poses")
+            self.cur.append(ax.quiver([0], [0], [1], [0], color="tab:red", scale=None, scale_units="xy",
+                                      angles="xy", width=0.012, zorder=6, label="current pose"))
+            self.tp.append(ax.scatter([], [], marker="o", s=60, facecolors="none", edgecolors="green",
+                                      linewidths=2, zorder=7, label="detection (true)"))
+            self.fp.append(ax.scatter([], [], marker="x", s=60, c="red", linewidths=2, zorder=7,
+                                      label="detection (false positive)"))
+            ax.set_title(names[i], fontsize=9)
+            ax.set_xlabel("x (m)")
+            ax.set_ylabel("y (m)")
+            ax.set_xlim(self.extent[0], self.extent[1])
+            ax.set_ylim(self.extent[2], self.extent[3])
+            ax.set_aspect("equal")
+        h_, l_ = self.axes[0].get_legend_handles_labels()
+        self.fig.legend(h_, l_, loc="lower center", ncol=4, fontsize=7, frameon=False)
+        self.fig.tight_layout(rect=(0, 0.08, 0.985, 0.95), w_pad=2.0)
+        self.arrow_len = max(0.25, 0.04 * (self.extent[1] - self.extent[0]))
+
+    def draw(self, snap: Snapshot, caption: str) -> np.ndarray:
+        scene = self.scene
+        xy = scene.poses[np.asarray(snap.trajectory, dtype=int), :2]
+        pose = scene.poses[snap.pose]
+        fov = scene.locations[scene.L[snap.pose]]
+        part_hist = None
+        if snap.particles is not None and len(snap.particles):
+            part_hist = np.bincount(np.asarray(snap.particles, dtype=np.int64), minlength=scene.k)[: scene.k]
+            part_hist = part_hist / part_hist.sum()
+        values = [part_hist, snap.R]
+        for i in range(len(self.axes)):
+            v = values[i]
+            self.heat[i].set_data(_heat(scene, self.rows, self.cols, v))
+            vmax = float(np.nanmax(v)) if v is not None and np.size(v) and np.nanmax(v) > 0 else 1.0
+            if i == 1 and snap.tau is not None:
+                vmax = max(vmax, float(snap.tau))
+                self.axes[i].set_title(f"PD probability R (exit when R ≥ τ = {snap.tau:.3g} in view)", fontsize=9)
+            self.heat[i].set_clim(0.0, vmax)
+            self.fov[i].set_offsets(fov if len(fov) else np.zeros((0, 2)))
+            self.traj[i].set_data(xy[:, 0], xy[:, 1])
+            self.cur[i].set_offsets([[pose[0], pose[1]]])
+            self.cur[i].set_UVC([self.arrow_len * np.cos(pose[2])], [self.arrow_len * np.sin(pose[2])])
+            tp = [(x, y) for x, y, ok in snap.detections if ok]
+            fp = [(x, y) for x, y, ok in snap.detections if not ok]
+            self.tp[i].set_offsets(np.array(tp) if tp else np.zeros((0, 2)))
+            self.fp[i].set_offsets(np.array(fp) if fp else np.zeros((0, 2)))
+        self.title.set_text(caption)
+        self.fig.canvas.draw()
+        return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
+
+    def close(self) -> None:
+        self.plt.close(self.fig)
+
+
+def visualise_episode(scene: Scene, target, start: int, components, *, method: str, seed: int,
+                      out: str | Path, max_moves: int = 200, every: int = 1, gif: bool = True,
+                      fps: float = 4.0) -> VizResult:
+    """Run one episode, write ``step_NNN.png`` frames, ``episode.gif`` and ``episode.json``."""
+    import imageio.v3 as iio
+
+    from .episode import run_episode
+
+    if not isinstance(target, Target):
+        target = scene.target(target)
+    if not 0 <= int(start) < scene.n:
+        from .errors import AvskitError
+
+        raise AvskitError(f"start pose {start} outside 0..{scene.n - 1} of scene {scene.name!r}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for old in out.glob("step_*.png"):
+        old.unlink()
+    rec_hook = _Recorder(scene, target, int(start))
+    record = run_episode(scene, target, int(start), components, seed=seed, method=method,
+                         max_moves=max_moves, on_step=rec_hook)
+    snaps = list(rec_hook.snaps)
+    # docking moves: the hook reports only the end of docking; add one frame per move
+    traj = list(record.poses[: record.exploration_length + 1])
+    last = snaps[-1] if snaps else Snapshot("explore", int(start), 0, [int(start)], None, None, None)
+    for i, p in enumerate(record.poses[record.exploration_length + 1:], start=record.exploration_length + 1):
+        traj.append(int(p))
+        snaps.append(Snapshot("docking", int(p), i, list(traj), last.particles, last.R, last.tau))
+    with_R = any(s.R is not None for s in snaps)
+    outcome = "success" if record.success else f"failure ({record.error_type})"
+    base = f"{scene.name} · target {target.name} ({target.instance_id}) · {method} · start {start} · seed {seed}"
+    renderer = _Renderer(scene, target, int(start), base, with_R)
+    frames: list[Path] = []
+    images = []
+    try:
+        keep = [i for i in range(len(snaps)) if i % max(1, every) == 0 or i == len(snaps) - 1]
+        for i in keep:
+            s = snaps[i]
+            end = " — " + outcome if i == len(snaps) - 1 else ""
+            nd = len(s.detections)
+            cap = (f"{base}\nmove {s.moves} ({s.phase}) · pose {s.pose}"
+                   + (f" · {nd} detection(s)" if nd else "") + end)
+            img = renderer.draw(s, cap)
+            p = out / f"step_{i:03d}.png"
+            iio.imwrite(p, img)
+            frames.append(p)
+            images.append(img)
+    finally:
+        renderer.close()
+    gif_path = None
+    if gif and images:
+        gif_path = out / "episode.gif"
+        durations = [int(1000 / fps)] * (len(images) - 1) + [2000]
+        iio.imwrite(gif_path, np.stack(images), extension=".gif", duration=durations, loop=0)
+    (out / "episode.json").write_text(json.dumps(record.to_json(), indent=1, default=int) + "\n")
+    return VizResult(out, frames, gif_path, record)

@@ -1,0 +1,105 @@
+"""Summary tables from hand-made episode records match hand-computed SR / APL / SPL."""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+
+import pytest
+
+from avskit.results import build_table, error_breakdown, format_csv, format_markdown, write_summary
+
+
+def rec(scene, method, success, path, shortest, error=None, target=1, start=0):
+    return {"scene": scene, "method": method, "target": target, "start": start, "success": success,
+            "path_length": path, "actions": [0] * path, "shortest_path_length": shortest,
+            "error_type": None if success else (error or "other")}
+
+
+def records():
+    # scene e1 (easy), method A: 3 episodes
+    r = [rec("e1", "A", True, 10, 5, start=0), rec("e1", "A", True, 4, 4, start=1),
+         rec("e1", "A", False, 50, 6, "localisation", start=2),
+         # scene h1 (hard), method A: 2 episodes
+         rec("h1", "A", True, 20, 10, start=0), rec("h1", "A", False, 200, 8, "docking", start=1),
+         # method B everywhere fails or succeeds once
+         rec("e1", "B", False, 200, 5, "other", start=0), rec("e1", "B", True, 5, 4, start=1),
+         rec("e1", "B", False, 30, 6, "localisation", start=2),
+         rec("h1", "B", True, 12, 10, start=0), rec("h1", "B", True, 8, 8, start=1)]
+    return r
+
+
+DIFF = {"e1": "easy", "h1": "hard"}
+
+
+def row(table, level, scene):
+    return next(r for r in table.rows if r.level == level and r.scene == scene)
+
+
+def test_scene_rows_hand_computed():
+    t = build_table(records(), DIFF, ["A", "B"])
+    a = row(t, "scene", "e1").cells["A"]
+    assert a.n == 3
+    assert a.sr == pytest.approx(2 / 3)
+    assert a.apl == pytest.approx((10 + 4) / 2)
+    assert a.spl == pytest.approx((5 / 10 + 4 / 4 + 0) / 3)
+    # standard error of the SR: sample sd / sqrt(n)
+    sd = math.sqrt(((1 - 2 / 3) ** 2 * 2 + (2 / 3) ** 2) / 2)
+    assert a.sr_se == pytest.approx(sd / math.sqrt(3))
+    h = row(t, "scene", "h1").cells["A"]
+    assert (h.sr, h.apl, h.spl) == (pytest.approx(0.5), pytest.approx(20.0), pytest.approx((10 / 20) / 2))
+    b = row(t, "scene", "h1").cells["B"]
+    assert b.spl == pytest.approx((10 / 12 + 1.0) / 2)
+
+
+def test_averages_are_means_over_scenes():
+    t = build_table(records(), DIFF, ["A", "B"])
+    e, h = row(t, "scene", "e1").cells["A"], row(t, "scene", "h1").cells["A"]
+    easy = next(r for r in t.rows if r.level == "difficulty" and r.difficulty == "easy").cells["A"]
+    assert easy.sr == pytest.approx(e.sr) and easy.n == 3
+    avg = row(t, "overall", "Average").cells["A"]
+    assert avg.sr == pytest.approx((2 / 3 + 0.5) / 2)
+    assert avg.apl == pytest.approx((7.0 + 20.0) / 2)
+    assert avg.spl == pytest.approx((e.spl + h.spl) / 2)
+    assert avg.sr_se == pytest.approx(math.sqrt(e.sr_se ** 2 + h.sr_se ** 2) / 2)
+    pooled = row(t, "pooled", "All episodes (pooled)").cells["A"]
+    assert pooled.sr == pytest.approx(3 / 5) and pooled.apl == pytest.approx((10 + 4 + 20) / 3)
+    # order: easy scenes, easy Avg., hard scenes, hard Avg., Average, pooled
+    assert [(r.level, r.scene) for r in t.rows] == [("scene", "e1"), ("difficulty", "Avg."), ("scene", "h1"),
+                                                    ("difficulty", "Avg."), ("overall", "Average"),
+                                                    ("pooled", "All episodes (pooled)")]
+
+
+def test_error_breakdown():
+    e = error_breakdown(records(), ["A", "B"])
+    assert e["A"] == {"n": 5, "failures": 2, "localisation": 1, "docking": 1, "other": 0}
+    assert e["B"] == {"n": 5, "failures": 2, "localisation": 1, "docking": 0, "other": 1}
+
+
+def test_markdown_and_csv(tmp_path):
+    t = build_table(records(), DIFF, ["A", "B"])
+    md = format_markdown(t)
+    assert "| easy | e1 | 3 | **0.67 ± 0.33** |" in md  # best SR of the row in bold
+    assert "**Average**" in md and "Failures by type" in md
+    assert "| A | 5 | 2 (40.0%) | 1 (20.0%) | 1 (20.0%) | 0 (0.0%) |" in md
+    rows = list(csv.DictReader(io.StringIO(format_csv(t))))
+    r = next(x for x in rows if x["method"] == "A" and x["level"] == "scene" and x["scene"] == "e1")
+    assert float(r["sr"]) == pytest.approx(2 / 3, abs=1e-5) and float(r["apl"]) == pytest.approx(7.0)
+    assert r["err_localisation"] == "1"
+    # from a file, with difficulties and method order from run.json
+    (tmp_path / "episodes.jsonl").write_text("".join(json.dumps(x) + "\n" for x in records()))
+    (tmp_path / "run.json").write_text(json.dumps({"config": {"methods": {"B": {}, "A": {}},
+                                                              "scenes": {"e1": {"difficulty": "easy"},
+                                                                         "h1": {"difficulty": "hard"}}}}))
+    table = write_summary(tmp_path)
+    assert table.methods == ["B", "A"]
+    assert (tmp_path / "summary.md").read_text().count("| hard |") == 2  # scene row + Avg. row
+
+
+def test_scene_without_successes_has_no_apl():
+    r = [rec("s", "A", False, 200, 3, "other"), rec("s", "A", False, 200, 4, "other")]
+    t = build_table(r, {"s": "easy"}, ["A"])
+    c = row(t, "scene", "s").cells["A"]
+    assert c.sr == 0 and math.isnan(c.apl) and c.spl == 0
+    assert "| easy | s | 2 | 0.00 ± 0.00 | – |" in format_markdown(t)
