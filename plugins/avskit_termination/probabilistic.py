@@ -12,6 +12,12 @@ D is normalised and the history vector R is updated ``p_j ← p_j d_j / Σ p d``
 Exploration ends when a location j in the FOV has ``p_j ≥ τ = c / k`` (Eq. 2; the paper
 writes c/n with n the number of locations). The authors' planner has no floor, so a
 single zero is permanent and an all-zero product never recovers; ``ε`` prevents that.
+``ε`` is also how much a single detection is trusted: the likelihood ratio between the
+detection's neighbourhood and anywhere else is at most 1/ε. The defaults (σ = 0.3 m,
+ε = 0.3) were chosen on the synthetic benchmark with the ``sim`` detector: ε = 0.05 lets
+one false positive end the search (SR 0.68 for POMP-PD on syn_easy_1 + syn_medium_2),
+ε = 0.3 needs about two consistent detections (SR 0.81), at a few extra moves with
+perfect detections.
 F1 is the detector's per-class F1 from a calibration file (``avskit detectors
 calibrate``), else the detector's own ``default_f1``, else :data:`DEFAULT_F1`.
 """
@@ -36,8 +42,8 @@ class ProbTermination(TerminationRule):
         ``f1``: force one F1 for every class."""
 
         c: float = 10.0
-        sigma: float = 0.5
-        epsilon: float = 0.05
+        sigma: float = 0.3
+        epsilon: float = 0.3
         calibration: str | None = None
         f1: float | None = None
 
