@@ -9,8 +9,8 @@ Shared by every image detector (DESIGN §1, "localise box with depth"). Steps:
    gives the object's depth;
 3. the box centre is back-projected with the intrinsics (depth = distance along the
    optical axis, as AVD's registered depth and the synthetic renderer store it) into the
-   camera frame (x right, y down, z forward), then into the world with the pose
-   (x, y, θ) and the camera's ``mount_height``;
+   world with :func:`avskit.projection.backproject` (camera x right, y down, z forward;
+   pose (x, y, θ); optical centre at ``camera.mount_height``);
 4. the map point is the world (x, y); the location is the nearest candidate location.
 
 Numpy only; no OpenCV.
@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from .projection import backproject
 from .scene import Camera, Scene
 
 #: depth beyond this is an artefact in AVD (AVD-FORMAT.md: "values beyond ~7–9 m")
@@ -31,49 +32,6 @@ CENTRAL = 0.5
 PERCENTILE = 40.0
 #: fewer valid pixels than this → no localisation
 MIN_PIXELS = 3
-
-
-def camera_to_world(xc: np.ndarray, yc: np.ndarray, zc: np.ndarray, camera: Camera,
-                    pose: np.ndarray) -> np.ndarray:
-    """Camera-frame points (x right, y down, z forward; metres) → world (…, 3).
-
-    The camera sits at the pose's (x, y), at height ``camera.mount_height``, looking
-    along heading θ (counter-clockwise from +x), horizontal. Its right axis is
-    (sin θ, −cos θ, 0), its down axis (0, 0, −1).
-    """
-    px, py, th = float(pose[0]), float(pose[1]), float(pose[2])
-    c, s = math.cos(th), math.sin(th)
-    xc, yc, zc = (np.asarray(a, dtype=float) for a in (xc, yc, zc))
-    wx = px + zc * c + xc * s
-    wy = py + zc * s - xc * c
-    wz = camera.mount_height - yc
-    return np.stack([wx, wy, wz], axis=-1)
-
-
-def world_to_camera(points: np.ndarray, camera: Camera, pose: np.ndarray) -> np.ndarray:
-    """World points (…, 3) → camera frame (…, 3); the inverse of :func:`camera_to_world`."""
-    p = np.asarray(points, dtype=float)
-    c, s = math.cos(float(pose[2])), math.sin(float(pose[2]))
-    dx, dy = p[..., 0] - float(pose[0]), p[..., 1] - float(pose[1])
-    dz = p[..., 2] - camera.mount_height
-    return np.stack([dx * s - dy * c, -dz, dx * c + dy * s], axis=-1)
-
-
-def project(points: np.ndarray, camera: Camera, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World points (…, 3) → pixel (…, 2) in ``camera`` pixels and depth z (…,)."""
-    pc = world_to_camera(points, camera, pose)
-    z = pc[..., 2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u = camera.fx * pc[..., 0] / z + camera.cx
-        v = camera.fy * pc[..., 1] / z + camera.cy
-    return np.stack([u, v], axis=-1), z
-
-
-def backproject(u: float, v: float, depth_m: float, camera: Camera, pose: np.ndarray) -> np.ndarray:
-    """Pixel (u, v) of ``camera`` with depth along the optical axis → world (3,)."""
-    xc = (u - camera.cx) / camera.fx * depth_m
-    yc = (v - camera.cy) / camera.fy * depth_m
-    return camera_to_world(np.asarray(xc), np.asarray(yc), np.asarray(depth_m), camera, pose)
 
 
 def box_depth(depth_mm: np.ndarray, box, *, central: float = CENTRAL, percentile: float = PERCENTILE,
@@ -139,5 +97,4 @@ def localise(scene: Scene, pose: int, box, **kw) -> tuple[tuple[float, float] | 
     return point, nearest_location(scene, point)
 
 
-__all__ = ["localise", "localise_in_frame", "box_depth", "backproject", "project", "camera_to_world",
-           "world_to_camera", "nearest_location", "MAX_RANGE_M"]
+__all__ = ["localise", "localise_in_frame", "box_depth", "nearest_location", "MAX_RANGE_M"]

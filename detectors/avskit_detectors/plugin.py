@@ -1,9 +1,19 @@
-"""Entry point of the built-in detectors."""
+"""Entry point of the built-in detectors (``gt``, ``sim``, ``template``, ``tdid``).
+
+Only the detector classes are imported here; OpenCV and torch are imported when a
+detector is created or run, so listing plugins stays instant.
+"""
 from avskit.hookspecs import hookimpl
 
 
 @hookimpl
 def register_detectors(register):
     from .gt import GTDetector
+    from .sim import SimDetector
+    from .tdid import TDIDDetector
+    from .template import TemplateDetector
 
     register(GTDetector)
+    register(SimDetector)
+    register(TemplateDetector)
+    register(TDIDDetector)

@@ -1,0 +1,121 @@
+"""``tdid``: Target Driven Instance Detection (Ammirato et al. 2018), optional extra ``avskit[tdid]``.
+
+torch is imported only when the detector is created. The default checkpoint is the small
+one shipped in ``avskit_detectors/weights/`` (trained with ``avskit detectors train tdid``
+on synthetic scenes; see ``weights/README.md``); ``-o checkpoint=PATH`` loads another
+(``.pt`` from our trainer, or the released ``.h5`` weights with h5py), ``-o
+checkpoint=random`` gives random weights of ``-o backbone=small|full``.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from avskit.errors import AvskitError, MissingExtraError, OptionError
+from avskit.interfaces import Detection, Detector
+
+WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
+#: the shipped checkpoint and its calibration (held-out synthetic scenes)
+DEFAULT_CHECKPOINT = WEIGHTS_DIR / "tdid_small.pt"
+DEFAULT_CALIBRATION = WEIGHTS_DIR / "tdid_small.calibration.json"
+
+INSTALL_HINT = 'pip install "avskit[tdid]"'
+
+
+def _shipped_f1() -> float | None:
+    """Mean F1 of the shipped checkpoint's calibration; None (PD's default) if missing or 0.
+
+    An F1 of 0 would make PD's "not detected" update meaningless (d = 1 in the FOV), so
+    a checkpoint that never scores a true box ≥ 0.9 falls back to the termination's default.
+    """
+    try:
+        f1 = float(json.loads(DEFAULT_CALIBRATION.read_text())["mean"]["f1"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return f1 if f1 > 0 else None
+
+
+def require_torch():
+    """Import torch or raise :class:`MissingExtraError` with the install command."""
+    try:
+        import torch
+    except ImportError:
+        raise MissingExtraError(f"the tdid detector needs PyTorch, which is not installed: {INSTALL_HINT}") from None
+    return torch
+
+
+class TDIDDetector(Detector):
+    """The TDID network on the frame and the target's views; boxes localised with depth by the runner."""
+
+    name = "tdid"
+    summary = "Target Driven Instance Detection network (PyTorch; shipped small checkpoint)"
+    #: mean F1 of the shipped checkpoint on held-out synthetic scenes (weights/*.calibration.json), if > 0
+    default_f1 = _shipped_f1()
+
+    @dataclass(frozen=True)
+    class Options:
+        """Options of ``tdid``."""
+
+        #: a .pt checkpoint (from ``avskit detectors train tdid``) or released .h5 weights;
+        #: "" = the shipped small checkpoint; "random" = untrained weights
+        checkpoint: str = ""
+        #: backbone for random weights or .h5 files: small | full
+        backbone: str = "small"
+        #: boxes scoring below this are dropped
+        min_score: float = 0.05
+        #: IoU of the final non-maximum suppression
+        nms_iou: float = 0.3
+        #: at most this many boxes per frame
+        max_detections: int = 10
+        #: torch intra-op threads (0 = torch's default)
+        threads: int = 0
+
+    def __init__(self, options=None) -> None:
+        super().__init__(options)
+        torch = require_torch()
+        from . import core
+        from .model import CONFIGS, TDID
+
+        o = self.options
+        if o.backbone not in CONFIGS:
+            raise OptionError(f"tdid.backbone must be one of {', '.join(CONFIGS)}, got {o.backbone!r}")
+        if o.threads > 0:
+            torch.set_num_threads(o.threads)
+        if o.checkpoint.lower() == "random":
+            torch.manual_seed(0)
+            self.model, self.meta = TDID(o.backbone).eval(), {"checkpoint": "random"}
+        else:
+            path = Path(o.checkpoint) if o.checkpoint else DEFAULT_CHECKPOINT
+            self.model, self.meta = core.load_checkpoint(path, backbone=o.backbone if o.checkpoint else None)
+        self._views_cache: dict = {}
+        self._core = core
+
+    def reset(self, scene, target, rng) -> None:
+        self._views(scene, target)
+
+    def _views(self, scene, target):
+        key = (id(scene), target.instance_id)
+        hit = self._views_cache.get(key)
+        if hit is not None and hit[0] is scene:
+            return hit[1]
+        if scene.frames is None:
+            raise AvskitError(f"the tdid detector needs images, but scene {scene.name!r} has no frames "
+                              "(use --detector sim or gt for in-memory scenes)")
+        views = scene.frames.target_views(target.instance_id)
+        if not views:
+            raise AvskitError(f"the tdid detector needs views of the target, but scene {scene.name!r} has none "
+                              f"for {target.name} ({target.instance_id})")
+        t = self._core.views_tensor(list(views), self.model.config)
+        self._views_cache[key] = (scene, t)
+        return t
+
+    def detect(self, scene, pose, target):
+        views = self._views(scene, target)
+        bgr = scene.frames.bgr(int(pose))
+        boxes, scores = self._core.detect_boxes(self.model, bgr, views, min_score=self.options.min_score,
+                                                nms_iou=self.options.nms_iou,
+                                                max_detections=self.options.max_detections)
+        sx, sy = scene.camera.width / bgr.shape[1], scene.camera.height / bgr.shape[0]
+        return [Detection((float(b[0] * sx), float(b[1] * sy), float(b[2] * sx), float(b[3] * sy)), float(s),
+                          target.instance_id) for b, s in zip(boxes, scores)]

@@ -1,0 +1,157 @@
+"""``template``: a target-driven detector with OpenCV multi-scale template matching.
+
+For each of the target's views (``scene.frames.target_views(id)``, zero padding cropped
+away, optionally mirrored) at a range of scales, ``cv2.matchTemplate`` with normalised
+cross-correlation (``TM_CCOEFF_NORMED``) on a downsized copy of the frame gives a
+response map; its local maxima are boxes. Boxes of all views and scales go through NMS.
+
+Score: the NCC value ``c`` mapped so that ``ncc_at_threshold`` lands on the 0.9 threshold:
+``0.9·c/t`` below it, ``0.9 + 0.1·(c − t)/(1 − t)`` above. Works on rendered synthetic
+frames and real AVD frames (slow on full-resolution frames: it works at ``work_width``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from avskit.errors import AvskitError
+from avskit.interfaces import Detection, Detector
+
+
+def nms_boxes(boxes: np.ndarray, scores: np.ndarray, iou: float) -> list[int]:
+    """Greedy NMS over continuous boxes (n, 4); indices kept, best first."""
+    order = list(np.argsort(-scores, kind="stable"))
+    keep: list[int] = []
+    while order:
+        i = order.pop(0)
+        keep.append(int(i))
+        if not order:
+            break
+        rest = np.array(order)
+        x0 = np.maximum(boxes[i, 0], boxes[rest, 0])
+        y0 = np.maximum(boxes[i, 1], boxes[rest, 1])
+        x1 = np.minimum(boxes[i, 2], boxes[rest, 2])
+        y1 = np.minimum(boxes[i, 3], boxes[rest, 3])
+        inter = np.clip(x1 - x0, 0, None) * np.clip(y1 - y0, 0, None)
+        area = lambda b: (b[..., 2] - b[..., 0]) * (b[..., 3] - b[..., 1])  # noqa: E731
+        u = area(boxes[i]) + area(boxes[rest]) - inter
+        order = [int(j) for j, o in zip(rest, inter / np.maximum(u, 1e-9)) if o <= iou]
+    return keep
+
+
+class TemplateDetector(Detector):
+    """Multi-scale NCC template matching of the target's views; boxes localised with depth by the runner."""
+
+    name = "template"
+    summary = "OpenCV multi-scale template matching of the target's views (no training)"
+    default_f1 = None
+
+    @dataclass(frozen=True)
+    class Options:
+        """Options of ``template``."""
+
+        #: the frame is resized to this width before matching (pixels)
+        work_width: int = 320
+        #: smallest template height as a fraction of the working frame's height
+        min_scale: float = 0.06
+        #: largest template height as a fraction of the working frame's height
+        max_scale: float = 0.6
+        #: number of scales (geometric steps between min and max)
+        n_scales: int = 10
+        #: NCC value mapped to the 0.9 score threshold
+        ncc_at_threshold: float = 0.7
+        #: NCC below this is not reported
+        min_ncc: float = 0.4
+        #: also match the mirrored views
+        mirror: bool = False
+        #: NMS IoU
+        nms_iou: float = 0.3
+        #: at most this many boxes per frame
+        max_detections: int = 10
+        #: templates smaller than this (pixels, smaller side) are skipped
+        min_template_px: int = 6
+
+    def __init__(self, options=None) -> None:
+        super().__init__(options)
+        self._views: dict = {}
+
+    def reset(self, scene, target, rng) -> None:
+        self._prepared(scene, target)
+
+    def _prepared(self, scene, target) -> list[np.ndarray]:
+        key = (id(scene), target.instance_id)
+        hit = self._views.get(key)
+        if hit is not None and hit[0] is scene:
+            return hit[1]
+        if scene.frames is None:
+            raise AvskitError(f"the template detector needs images, but scene {scene.name!r} has no frames "
+                              "(use --detector sim or gt for in-memory scenes)")
+        views = [_crop_nonzero(np.asarray(v)[..., :3]) for v in scene.frames.target_views(target.instance_id)]
+        views = [v for v in views if v.size]
+        if not views:
+            raise AvskitError(f"the template detector needs views of the target, but scene {scene.name!r} "
+                              f"has none for {target.name} ({target.instance_id})")
+        if self.options.mirror:
+            views += [np.ascontiguousarray(v[:, ::-1]) for v in views]
+        self._views[key] = (scene, views)
+        return views
+
+    def _score(self, ncc: np.ndarray) -> np.ndarray:
+        t = self.options.ncc_at_threshold
+        return np.where(ncc >= t, 0.9 + 0.1 * (ncc - t) / max(1 - t, 1e-9), 0.9 * np.clip(ncc, 0, None) / t)
+
+    def detect(self, scene, pose, target):
+        import cv2
+
+        o = self.options
+        views = self._prepared(scene, target)
+        frame = np.asarray(scene.frames.bgr(int(pose)))
+        fh, fw = frame.shape[:2]
+        s = min(1.0, o.work_width / fw)
+        img = cv2.resize(frame, (int(round(fw * s)), int(round(fh * s))), interpolation=cv2.INTER_AREA) if s < 1 else frame
+        H, W = img.shape[:2]
+        boxes, nccs = [], []
+        heights = np.geomspace(o.min_scale * H, o.max_scale * H, max(o.n_scales, 1))
+        for v in views:
+            vh, vw = v.shape[:2]
+            for th in heights:
+                k = th / vh
+                tw, tht = int(round(vw * k)), int(round(th))
+                if min(tw, tht) < o.min_template_px or tw >= W or tht >= H:
+                    continue
+                tpl = cv2.resize(v, (tw, tht), interpolation=cv2.INTER_AREA if k < 1 else cv2.INTER_LINEAR)
+                if float(tpl.std()) < 1.0:
+                    continue  # flat template: NCC undefined
+                res = cv2.matchTemplate(img, tpl, cv2.TM_CCOEFF_NORMED)
+                res = np.nan_to_num(res, nan=-1.0, posinf=-1.0, neginf=-1.0)
+                # local maxima above min_ncc
+                dil = cv2.dilate(res, np.ones((3, 3), np.uint8))
+                ys, xs = np.nonzero((res >= dil) & (res >= o.min_ncc))
+                if len(ys) > 50:
+                    top = np.argsort(-res[ys, xs])[:50]
+                    ys, xs = ys[top], xs[top]
+                for y, x in zip(ys, xs):
+                    boxes.append((x, y, x + tw, y + tht))
+                    nccs.append(float(res[y, x]))
+        if not boxes:
+            return []
+        b = np.array(boxes, dtype=float)
+        c = np.array(nccs)
+        keep = nms_boxes(b, c, o.nms_iou)[: o.max_detections]
+        sx, sy = scene.camera.width / W, scene.camera.height / H
+        scores = self._score(c[keep])
+        out = []
+        for i, sc in zip(keep, scores):
+            x0, y0, x1, y1 = b[i]
+            out.append(Detection((x0 * sx, y0 * sy, (x1 - 1) * sx, (y1 - 1) * sy), float(min(sc, 1.0)),
+                                 target.instance_id))
+        return out
+
+
+def _crop_nonzero(view: np.ndarray) -> np.ndarray:
+    mask = view.max(axis=2) > 0 if view.ndim == 3 else view > 0
+    if not mask.any():
+        return view[:0]
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    return np.ascontiguousarray(view[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1])
