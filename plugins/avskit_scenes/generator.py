@@ -120,7 +120,9 @@ class GenParams:
     frame_size: tuple[int, int] = (320, 180)
     gt_min_pixels: int = 3
     dest_max_difficulty: int = 2
-    start_bins: tuple[int, ...] = (3, 6, 10, 15, 22, 1000)
+    #: bands of shortest-path length for AVDB-style starts; capped at 40 moves, since a
+    #: start 100 moves away cannot be searched within the 200-move protocol
+    start_bins: tuple[int, ...] = (3, 6, 10, 15, 22, 40)
     starts_per_bin: int = 2
     floor_map: FloorMapParams = field(default_factory=FloorMapParams)
     visibility: VisibilityParams = field(default_factory=VisibilityParams)
