@@ -86,6 +86,8 @@ from avskit.errors import DatasetError, OptionError
 from avskit.interfaces import SceneSource
 from avskit.scene import ACTIONS, AVD_CAMERA, EXTRA_ACTIONS, Camera, GridMap, Scene, Target
 
+from .frames import BoxScaling
+
 #: bump to invalidate every avskit_cache.npz
 CACHE_VERSION = 1
 CACHE_FILE = "avskit_cache.npz"
@@ -271,7 +273,7 @@ def _floor_mirrored(st: _Structs, handedness: str) -> bool:
 
 
 # --------------------------------------------------------------------------- frames
-class AVDFrames:
+class AVDFrames(BoxScaling):
     """Lazy RGB-D frames of one scene folder, returned as stored on disk.
 
     ``camera`` is the camera of the stored RGB images (the Scene's full-resolution camera
@@ -321,20 +323,6 @@ class AVDFrames:
         if d.ndim == 3:
             d = d[..., 0]
         return d.astype(np.uint16, copy=False)
-
-    def to_image_boxes(self, boxes: np.ndarray) -> np.ndarray:
-        """Full-resolution boxes (m, ≥4) → float boxes in stored-image pixels."""
-        b = np.array(boxes, dtype=float, copy=True).reshape(-1, np.shape(boxes)[-1] if np.ndim(boxes) else 4)
-        b[:, [0, 2]] *= self.box_scale[0]
-        b[:, [1, 3]] *= self.box_scale[1]
-        return b
-
-    def to_full_boxes(self, boxes: np.ndarray) -> np.ndarray:
-        """Stored-image boxes → full-resolution (Scene camera) pixels."""
-        b = np.array(boxes, dtype=float, copy=True).reshape(-1, np.shape(boxes)[-1] if np.ndim(boxes) else 4)
-        b[:, [0, 2]] /= self.box_scale[0]
-        b[:, [1, 3]] /= self.box_scale[1]
-        return b
 
     def target_view_paths(self, instance_id: int) -> list[Path]:
         name = self.instance_names.get(int(instance_id))

@@ -12,7 +12,30 @@ from avskit.scene import Camera
 from .layout import Layout
 
 
-class SyntheticFrames:
+class BoxScaling:
+    """Maps boxes between the Scene camera's full-resolution pixels and the stored frames'.
+
+    Subclasses set ``box_scale = (W / camera.width, H / camera.height)``.
+    """
+
+    box_scale: tuple[float, float]
+
+    def _scaled(self, boxes: np.ndarray, fx: float, fy: float) -> np.ndarray:
+        b = np.array(boxes, dtype=float, copy=True).reshape(-1, np.shape(boxes)[-1] if np.ndim(boxes) else 4)
+        b[:, [0, 2]] *= fx
+        b[:, [1, 3]] *= fy
+        return b
+
+    def to_image_boxes(self, boxes: np.ndarray) -> np.ndarray:
+        """Full-resolution boxes (m, ≥4) → float boxes in stored-frame pixels."""
+        return self._scaled(boxes, self.box_scale[0], self.box_scale[1])
+
+    def to_full_boxes(self, boxes: np.ndarray) -> np.ndarray:
+        """Stored-frame boxes → full-resolution (Scene camera) pixels."""
+        return self._scaled(boxes, 1.0 / self.box_scale[0], 1.0 / self.box_scale[1])
+
+
+class SyntheticFrames(BoxScaling):
     """BGR + depth per pose rendered on demand from the layout (small LRU cache).
 
     Frames are ``image_size`` (default 320×180), smaller than the scene's camera
@@ -60,20 +83,6 @@ class SyntheticFrames:
 
     def instance_ids(self, pose: int) -> np.ndarray:
         return self.frame(pose)[2]
-
-    def to_image_boxes(self, boxes: np.ndarray) -> np.ndarray:
-        """Full-resolution boxes (m, ≥4) → float boxes in frame pixels."""
-        b = np.array(boxes, dtype=float, copy=True).reshape(-1, np.shape(boxes)[-1] if np.ndim(boxes) else 4)
-        b[:, [0, 2]] *= self.box_scale[0]
-        b[:, [1, 3]] *= self.box_scale[1]
-        return b
-
-    def to_full_boxes(self, boxes: np.ndarray) -> np.ndarray:
-        """Frame boxes → full-resolution (Scene camera) pixels."""
-        b = np.array(boxes, dtype=float, copy=True).reshape(-1, np.shape(boxes)[-1] if np.ndim(boxes) else 4)
-        b[:, [0, 2]] /= self.box_scale[0]
-        b[:, [1, 3]] /= self.box_scale[1]
-        return b
 
     def target_views(self, instance_id: int) -> list[np.ndarray]:
         """Two close-up BGR crops of the object (:func:`target_views`)."""
