@@ -117,3 +117,17 @@ def test_bad_scene_folder_is_one_line(dataset, tmp_path):
     line = _err(r).strip()
     assert "\n" not in line and "annotations.json" in line and "line 3" in line
     assert not (tmp_path / "m.png").exists()
+
+
+def test_search_on_a_written_folder_matches_the_builtin_scene(tmp_path):
+    """One loader for both: the same episodes on the AVD-format folder and in memory."""
+    root = tmp_path / "root"
+    r = runner.invoke(app, ["scenes", "generate", "--difficulty", "easy", "--seed", "3", "--out", str(root)])
+    assert r.exit_code == 0, _err(r)
+    args = ["search", "--scene", "easy-3", "--episodes", "4", "--seed", "2", "--sims", "128", "--json"]
+    builtin = runner.invoke(app, args)
+    folder = runner.invoke(app, args + ["--dataset-root", str(root)])
+    assert builtin.exit_code == 0 and folder.exit_code == 0, _err(folder)
+    lines = builtin.stdout.strip().splitlines()
+    assert len(lines) == 4 and all(json.loads(l)["scene"] == "easy-3" for l in lines)
+    assert folder.stdout == builtin.stdout
