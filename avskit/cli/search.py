@@ -121,11 +121,7 @@ def search(
                               method=spec.label, max_moves=max_moves)
             records.append(rec)
             if json_out:
-                line = {"scene": rec.scene, "target": rec.target, "target_name": rec.target_name,
-                        "start": rec.start, "method": rec.method, "success": rec.success,
-                        "path_length": rec.path_length, "shortest_path_length": rec.shortest_path_length,
-                        "exit_reason": rec.exit_reason, "error_type": rec.error_type, **rec.to_json()}
-                sys.stdout.write(json.dumps(line, sort_keys=True) + "\n")
+                sys.stdout.write(json.dumps(rec.to_json(), sort_keys=True) + "\n")
                 sys.stdout.flush()
             advance(rec.success)
     _print_summary(spec.label, sc.name, detector, summarise(records), Console(stderr=json_out))
