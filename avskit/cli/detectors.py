@@ -114,6 +114,9 @@ def train(
     init: Optional[str] = typer.Option(None, help="Start from this checkpoint (fine-tuning)."),
     threads: int = typer.Option(0, help="torch threads (0 = default)."),
     image_width: Optional[int] = typer.Option(None, help="Network input width (default: the config's; small 320, full 960)."),
+    hard_negatives: int = typer.Option(0, min=0, help="Online hard-negative mining: add the CE of this many top-scoring non-target anchors per image (0 = off)."),
+    hard_weight: float = typer.Option(1.0, min=0.0, help="Weight of the hard-negative term."),
+    other_object_negatives: float = typer.Option(0.0, min=0.0, max=1.0, help="Fraction of negative samples that show another target (cropped around it) with this target's views."),
 ) -> None:
     """Train a TDID network on scenes' frames and target views and save a checkpoint."""
     if detector != "tdid":
@@ -139,6 +142,8 @@ def train(
     model, record = run_training(loaded, cfg, epochs=epochs, batch=batch,
                                  lr=lr, optimizer=optimizer, seed=seed, max_minutes=max_minutes,
                                  max_frames_per_scene=max_frames_per_scene, init=model0,
+                                 hard_negatives=hard_negatives, hard_weight=hard_weight,
+                                 other_object_negatives=other_object_negatives,
                                  log=lambda m: console.print(m, highlight=False))
     record["command"] = "avskit detectors train " + " ".join(sys.argv[sys.argv.index("train") + 1:]) \
         if "train" in sys.argv else ""

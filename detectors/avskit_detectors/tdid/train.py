@@ -21,7 +21,7 @@ import torch
 from avskit.errors import AvskitError
 
 from .core import normalise, resize_frame, square_view
-from .model import TDID, make_config, rpn_loss, rpn_targets
+from .model import TDID, box_iou, make_config, rpn_loss, rpn_targets
 
 
 @dataclass
@@ -134,15 +134,19 @@ def _crop(img: np.ndarray, boxes: np.ndarray, size, rng: np.random.Generator):
 
 
 def make_batch(data: TrainData, cfg: dict, batch: int, rng: np.random.Generator, *,
-               positive_fraction: float = 0.6, augment: bool = True, crop=None):
+               positive_fraction: float = 0.6, augment: bool = True, crop=None,
+               other_object_negatives: float = 0.0):
     """(images (B,3,H,W), views (B,T,3,s,s), list of GT boxes (m,4) per image).
 
     ``crop`` = (w, h): train on random crops of that size (a positive's crop contains its
     box): the network is fully convolutional, so it runs on whole frames at test time.
+    ``other_object_negatives``: the fraction of negatives that are a frame showing another
+    target (crop around it) given this target's views (a frame that does not show it).
     """
     imgs, views, gts = [], [], []
     keys = [k for k in data.negatives if k in data.views and data.negatives[k]]
     for _ in range(batch):
+        anchor_boxes = np.zeros((0, 4))
         if rng.random() < positive_fraction or not keys:
             s = data.positives[rng.integers(len(data.positives))]
             si, pose, tid, boxes = s.scene, s.pose, s.target, s.boxes.copy()
@@ -150,9 +154,22 @@ def make_batch(data: TrainData, cfg: dict, batch: int, rng: np.random.Generator,
             si, tid = keys[rng.integers(len(keys))]
             negs = data.negatives[(si, tid)]
             pose, boxes = negs[rng.integers(len(negs))], np.zeros((0, 4))
+            if other_object_negatives > 0 and rng.random() < other_object_negatives:
+                # a frame showing another object, cropped around it, with this target's views:
+                # teaches the target's identity (not only objectness)
+                o = data.positives[rng.integers(len(data.positives))]
+                cands = [k for k in keys if k[0] == o.scene and k[1] != o.target]
+                if cands:
+                    k = cands[rng.integers(len(cands))]
+                    if o.pose in _neg_set(data, k):
+                        si, tid = k
+                        pose, anchor_boxes = o.pose, o.boxes
         img = data.frames[(si, pose)]
         if crop is not None:
-            img, boxes = _crop(img, boxes, crop, rng)
+            if len(boxes) == 0 and len(anchor_boxes):
+                img, _ = _crop(img, anchor_boxes, crop, rng)
+            else:
+                img, boxes = _crop(img, boxes, crop, rng)
         if augment:
             img = _illum(img, rng)
             if rng.random() < 0.5:
@@ -168,15 +185,36 @@ def make_batch(data: TrainData, cfg: dict, batch: int, rng: np.random.Generator,
     return torch.stack(imgs), torch.stack(views), gts
 
 
+def _neg_set(data: TrainData, key) -> set:
+    cache = data.__dict__.setdefault("_neg_sets", {})
+    if key not in cache:
+        cache[key] = set(data.negatives.get(key, ()))
+    return cache[key]
+
+
 def batch_loss(model: TDID, imgs: torch.Tensor, views: torch.Tensor, gts: list[torch.Tensor],
-               generator: torch.Generator | None = None) -> torch.Tensor:
+               generator: torch.Generator | None = None, hard_negatives: int = 0,
+               hard_weight: float = 1.0) -> torch.Tensor:
+    """Mean per-image :func:`rpn_loss`; ``hard_negatives`` > 0 adds ``hard_weight`` × the mean CE
+    of that many highest-scoring non-target anchors (IoU < 0.3) per image."""
     cls, box = model(imgs, views)
     hf, wf = model._feat_shape
     anchors = model.anchors(hf, wf)
     losses = []
     for i, gt in enumerate(gts):
         labels, reg = rpn_targets(anchors, gt, generator=generator)
-        losses.append(rpn_loss(cls[i], box[i], labels, reg))
+        loss = rpn_loss(cls[i], box[i], labels, reg)
+        if hard_negatives > 0:
+            # online hard-negative mining: the CE of the top-scoring anchors that are not
+            # the target (other objects score high when identity is not learnt)
+            neg = torch.ones(anchors.shape[0], dtype=torch.bool)
+            if gt.numel():
+                neg = box_iou(anchors, gt).max(dim=1).values < 0.3
+            ce_neg = -torch.log_softmax(cls[i][neg], dim=1)[:, 0]
+            k = min(int(hard_negatives), ce_neg.numel())
+            if k:
+                loss = loss + hard_weight * ce_neg.topk(k).values.mean()
+        losses.append(loss)
     return torch.stack(losses).mean()
 
 
@@ -191,7 +229,8 @@ def make_optimizer(model: TDID, optimizer: str = "adam", lr: float | None = None
 def train(scenes, config: str | dict = "small", *, epochs: float = 5.0, batch: int = 5, lr: float | None = None,
           optimizer: str = "adam", seed: int = 0, max_minutes: float | None = None,
           max_frames_per_scene: int | None = None, log=print, init: TDID | None = None,
-          crop: tuple[int, int] | None = (192, 128), schedule: bool = True) -> tuple[TDID, dict]:
+          crop: tuple[int, int] | None = (192, 128), schedule: bool = True, hard_negatives: int = 0,
+          hard_weight: float = 1.0, other_object_negatives: float = 0.0) -> tuple[TDID, dict]:
     """Train a TDID on ``scenes``; returns the model (eval mode) and a training record.
 
     One epoch = ``len(positives) / positive_fraction`` samples. The learning rate warms up
@@ -231,8 +270,9 @@ def train(scenes, config: str | dict = "small", *, epochs: float = 5.0, batch: i
             for g in opt.param_groups:
                 g["lr"] = base_lr * min(1.0, (frac + 1e-3) / 0.05) * 0.5 * (1.0 + math.cos(math.pi * frac))
         step += 1
-        imgs, views, gts = make_batch(data, cfg, batch, rng, crop=crop)
-        loss = batch_loss(model, imgs, views, gts, generator=gen)
+        imgs, views, gts = make_batch(data, cfg, batch, rng, crop=crop, other_object_negatives=other_object_negatives)
+        loss = batch_loss(model, imgs, views, gts, generator=gen, hard_negatives=hard_negatives,
+                          hard_weight=hard_weight)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -247,7 +287,8 @@ def train(scenes, config: str | dict = "small", *, epochs: float = 5.0, batch: i
     model.eval()
     record = {"config": cfg, "epochs": epochs, "steps": step, "steps_planned": total, "batch": batch,
               "optimizer": optimizer, "lr": base_lr, "seed": seed, "crop": list(crop) if crop else None,
-              "stopped_early": stopped, "frames": n_frames, "positives": len(data.positives),
+              "hard_negatives": hard_negatives, "hard_weight": hard_weight,
+              "other_object_negatives": other_object_negatives, "stopped_early": stopped, "frames": n_frames, "positives": len(data.positives),
               "train_seconds": round(time.time() - t1, 1), "read_seconds": round(t1 - t0, 1),
               "scenes": [s.name for s in scenes], "history": history}
     return model, record
