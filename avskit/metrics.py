@@ -79,6 +79,29 @@ def summarise(records: Iterable) -> Summary:
     return Summary(len(records), sr, sr_se, apl, apl_se, spl, spl_se, avdb, errors)
 
 
+def macro_average(parts: list[Summary]) -> Summary:
+    """The mean over scenes of per-scene summaries (the paper's averages); SE = √Σse²/m.
+
+    A value missing in a scene (NaN: no successes, so no APL) is left out of its mean; the
+    error counts are summed.
+    """
+    def avg(vals, ses):
+        pairs = [(v, s) for v, s in zip(vals, ses) if not math.isnan(v)]
+        if not pairs:
+            return float("nan"), float("nan")
+        mean = sum(v for v, _ in pairs) / len(pairs)
+        if any(math.isnan(s) for _, s in pairs):
+            return mean, float("nan")
+        return mean, math.sqrt(sum(s * s for _, s in pairs)) / len(pairs)
+
+    sr, sr_se = avg([p.sr for p in parts], [p.sr_se for p in parts])
+    apl, apl_se = avg([p.apl for p in parts], [p.apl_se for p in parts])
+    spl_, spl_se = avg([p.spl for p in parts], [p.spl_se for p in parts])
+    avdb = avg([p.avdb_spl for p in parts], [0.0 for _ in parts])[0]
+    errors = {e: sum(p.errors.get(e, 0) for p in parts) for e in ERROR_TYPES}
+    return Summary(sum(p.n for p in parts), sr, sr_se, apl, apl_se, spl_, spl_se, avdb, errors)
+
+
 def success_rate(records: Iterable) -> float:
     return summarise(records).sr
 

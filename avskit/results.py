@@ -17,47 +17,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
-from .metrics import ERROR_TYPES, summarise
+from .metrics import ERROR_TYPES, Summary, macro_average, summarise
 
 DIFFICULTY_ORDER = ("easy", "medium", "hard")
-
-
-@dataclass(frozen=True)
-class Stats:
-    """SR / APL / SPL with standard errors for one cell of the table."""
-
-    n: int
-    sr: float
-    sr_se: float
-    apl: float
-    apl_se: float
-    spl: float
-    spl_se: float
-    errors: dict
-
-    @classmethod
-    def of(cls, records: list[dict]) -> "Stats":
-        s = summarise(records)
-        return cls(s.n, s.sr, s.sr_se, s.apl, s.apl_se, s.spl, s.spl_se, dict(s.errors))
-
-    @classmethod
-    def macro(cls, parts: list["Stats"]) -> "Stats":
-        """Mean over scenes; SE = √Σse²/m over the scenes that have the value."""
-
-        def avg(vals, ses):
-            pairs = [(v, s) for v, s in zip(vals, ses) if not math.isnan(v)]
-            if not pairs:
-                return float("nan"), float("nan")
-            m = sum(v for v, _ in pairs) / len(pairs)
-            if any(math.isnan(s) for _, s in pairs):
-                return m, float("nan")
-            return m, math.sqrt(sum(s * s for _, s in pairs)) / len(pairs)
-
-        sr, sr_se = avg([p.sr for p in parts], [p.sr_se for p in parts])
-        apl, apl_se = avg([p.apl for p in parts], [p.apl_se for p in parts])
-        spl, spl_se = avg([p.spl for p in parts], [p.spl_se for p in parts])
-        errors = {e: sum(p.errors.get(e, 0) for p in parts) for e in ERROR_TYPES}
-        return cls(sum(p.n for p in parts), sr, sr_se, apl, apl_se, spl, spl_se, errors)
 
 
 @dataclass(frozen=True)
@@ -65,7 +27,7 @@ class Row:
     level: str  # "scene", "difficulty", "overall", "pooled"
     difficulty: str
     scene: str
-    cells: dict  # method → Stats (missing: no episodes)
+    cells: dict  # method → metrics.Summary (missing: no episodes)
 
 
 @dataclass
@@ -127,21 +89,21 @@ def build_table(records: list[dict], difficulties: dict[str, str] | None = None,
         by.setdefault((r["method"], r["scene"]), []).append(r)
     scenes = sorted({r["scene"] for r in records}, key=lambda s: (_diff_key(difficulties.get(s, "other")), s))
     rows: list[Row] = []
-    per_scene: dict[str, dict[str, Stats]] = {}
+    per_scene: dict[str, dict[str, Summary]] = {}
     for s in scenes:
-        cells = {m: Stats.of(by[(m, s)]) for m in methods if (m, s) in by}
+        cells = {m: summarise(by[(m, s)]) for m in methods if (m, s) in by}
         per_scene[s] = cells
     diffs = sorted({difficulties.get(s, "other") for s in scenes}, key=_diff_key)
     for d in diffs:
         ds = [s for s in scenes if difficulties.get(s, "other") == d]
         for s in ds:
             rows.append(Row("scene", d, s, per_scene[s]))
-        avg = {m: Stats.macro([per_scene[s][m] for s in ds if m in per_scene[s]]) for m in methods
+        avg = {m: macro_average([per_scene[s][m] for s in ds if m in per_scene[s]]) for m in methods
                if any(m in per_scene[s] for s in ds)}
         rows.append(Row("difficulty", d, "Avg.", avg))
-    overall = {m: Stats.macro([per_scene[s][m] for s in scenes if m in per_scene[s]]) for m in methods}
+    overall = {m: macro_average([per_scene[s][m] for s in scenes if m in per_scene[s]]) for m in methods}
     rows.append(Row("overall", "", "Average", overall))
-    pooled = {m: Stats.of([r for r in records if r["method"] == m]) for m in methods}
+    pooled = {m: summarise(r for r in records if r["method"] == m) for m in methods}
     rows.append(Row("pooled", "", "All episodes (pooled)", pooled))
     errors = error_breakdown(records, methods)
     return Table(methods, rows, errors)
