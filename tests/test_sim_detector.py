@@ -27,6 +27,24 @@ def test_calibration_reproduces_configured_precision_recall(scenes, precision, r
     assert pooled["recall"] == pytest.approx(recall, abs=0.04)
 
 
+@pytest.fixture(scope="module")
+def benchmark_scenes():
+    """Two scenes of the benchmark set, generated in memory (the sim detector needs no frames)."""
+    from avskit_scenes.synthetic import generate
+
+    return [generate("syn_easy_1"), generate("syn_medium_1")]
+
+
+@pytest.mark.parametrize("precision,recall", [(0.7, 0.6), (0.6, 0.7)])
+def test_calibration_on_benchmark_scenes_reproduces_configuration(benchmark_scenes, precision, recall):
+    det = get_registry().create("detector", "sim", {"precision": str(precision), "recall": str(recall)})
+    data = calibrate(det, benchmark_scenes, max_frames=300, seed=1)
+    pooled = data["pooled"]
+    assert pooled["tp"] + pooled["fn"] > 1000
+    assert pooled["precision"] == pytest.approx(precision, abs=0.03)
+    assert pooled["recall"] == pytest.approx(recall, abs=0.03)
+
+
 def test_per_class_overrides(scenes):
     det = SimDetector(SimDetector.Options(per_class="1:0.95:0.3"))
     data = calibrate(det, scenes)
