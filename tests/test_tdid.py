@@ -133,3 +133,68 @@ def test_shipped_checkpoint_loads():
     assert det.model.config["backbone"] == "small"
     assert TDIDDetector.default_f1 is None or 0 < TDIDDetector.default_f1 <= 1
     assert DEFAULT_CHECKPOINT.stat().st_size < 8e6
+
+
+def test_small_backbone_has_no_batch_statistics():
+    # scene crops and target views pass through the backbone in separate batches: BatchNorm
+    # would normalise them differently in training than at test time
+    m = TDID("small")
+    assert not any(isinstance(x, torch.nn.BatchNorm2d) for x in m.modules())
+    assert sum(isinstance(x, torch.nn.GroupNorm) for x in m.modules()) == 6
+    assert isinstance(TDID("full").features[1], torch.nn.BatchNorm2d)
+    # a config saved before ``norm`` existed is the BatchNorm network it was trained as
+    assert make_config({"backbone": "small", "channels": 64})["norm"] == "batch"
+    with pytest.raises(ValueError, match="unknown TDID norm"):
+        make_config({"backbone": "small", "norm": "layer"})
+
+
+def _two_object_data():
+    """One 64×96 frame: target 1 painted red at x 8–24, target 2 painted green at x 56–72."""
+    from avskit_detectors.tdid.train import Sample, TrainData
+
+    img = np.zeros((64, 96, 3), np.uint8)
+    img[20:40, 8:24] = (0, 0, 255)
+    img[20:40, 56:72] = (0, 255, 0)
+    b1, b2 = np.array([[8.0, 20.0, 24.0, 40.0]]), np.array([[56.0, 20.0, 72.0, 40.0]])
+    view = np.full((16, 16, 3), 200, np.uint8)
+    data = TrainData(frames={(0, 0): img}, views={(0, 1): [view], (0, 2): [view]},
+                     positives=[Sample(0, 0, 1, b1)], frame_boxes={(0, 0): {1: b1, 2: b2}})
+    return data, img
+
+
+def test_batch_carries_the_other_targets_through_crop_and_flip():
+    data, _ = _two_object_data()
+    assert data.others(0, 0, 1).tolist() == [[56.0, 20.0, 72.0, 40.0]]
+    cfg = dict(make_config(TINY), n_views=1)
+    from avskit_detectors.tdid.train import make_batch
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):  # random crops (containing the target) and flips
+        imgs, views, gts, others = make_batch(data, cfg, 1, rng, positive_fraction=1.0, crop=(80, 48))
+        assert imgs.shape[2:] == (48, 80) and len(gts[0]) == 1
+        # undo the normalisation: the returned boxes sit on the painted pixels
+        x = (imgs[0].permute(1, 2, 0) * torch.tensor((0.229, 0.224, 0.225)) + torch.tensor((0.485, 0.456, 0.406))) * 255
+        x0, y0, x1, y1 = gts[0][0].round().int().tolist()
+        assert x[(y0 + y1) // 2, (x0 + x1) // 2, 2] > 150  # red (BGR) under the target box
+        for ob in others[0]:
+            x0, y0, x1, y1 = ob.round().int().tolist()
+            assert x[(y0 + y1) // 2, (x0 + x1) // 2, 1] > 150  # green under the other target's box
+
+
+def test_other_target_term_penalises_firing_on_another_object():
+    from avskit_detectors.tdid.train import batch_loss
+
+    torch.manual_seed(0)
+    m = TDID(TINY)
+    img, views = _inputs(b=1)
+    gt, other = [torch.tensor([[8.0, 8.0, 24.0, 32.0]])], [torch.tensor([[40.0, 8.0, 56.0, 32.0]])]
+    with torch.no_grad():
+        m.cls_head.bias.view(-1, 2)[:, 1] = 4.0  # every anchor says "target"
+    @torch.no_grad()
+    def loss(others, weight=1.0):  # same anchor sample each time
+        return batch_loss(m, img, views, gt, others, generator=torch.Generator().manual_seed(0), other_weight=weight)
+
+    plain = loss(other, 0.0)
+    assert float(loss(other) - plain) > 3.0  # CE of "target" logits on background ≈ 4
+    no_overlap = loss([torch.tensor([[8.0, 8.0, 24.0, 32.0]])])
+    assert torch.isclose(no_overlap, plain)  # anchors on the target itself are never "other"

@@ -117,6 +117,8 @@ def train(
     hard_negatives: int = typer.Option(0, min=0, help="Online hard-negative mining: add the CE of this many top-scoring non-target anchors per image (0 = off)."),
     hard_weight: float = typer.Option(1.0, min=0.0, help="Weight of the hard-negative term."),
     other_object_negatives: float = typer.Option(0.0, min=0.0, max=1.0, help="Fraction of negative samples that show another target (cropped around it) with this target's views."),
+    other_weight: float = typer.Option(1.0, min=0.0, help="Weight of the CE of anchors on the other targets in the frame, as background (0 = off)."),
+    target_size: Optional[int] = typer.Option(None, min=8, help="Side of the target views at the network's input (default: the config's; small 32, full 80)."),
 ) -> None:
     """Train a TDID network on scenes' frames and target views and save a checkpoint."""
     if detector != "tdid":
@@ -139,11 +141,13 @@ def train(
     cfg = dict(CONFIGS[config]) if model0 is None else dict(model0.config)
     if image_width:
         cfg["image_width"] = int(image_width)
+    if target_size:
+        cfg["target_size"] = int(target_size)
     model, record = run_training(loaded, cfg, epochs=epochs, batch=batch,
                                  lr=lr, optimizer=optimizer, seed=seed, max_minutes=max_minutes,
                                  max_frames_per_scene=max_frames_per_scene, init=model0,
                                  hard_negatives=hard_negatives, hard_weight=hard_weight,
-                                 other_object_negatives=other_object_negatives,
+                                 other_object_negatives=other_object_negatives, other_weight=other_weight,
                                  log=lambda m: console.print(m, highlight=False))
     record["command"] = "avskit detectors train " + " ".join(sys.argv[sys.argv.index("train") + 1:]) \
         if "train" in sys.argv else ""

@@ -8,8 +8,15 @@ ReLU) are concatenated and fused by a 3×3 conv; RPN-style 1×1 heads give 2 obj
 logits and 4 box deltas per anchor.
 
 Backbones: ``full`` = VGG16-BN conv features without the last pool (stride 16, 512
-channels) as in the paper; ``small`` = six conv layers with a stride-2 stem (stride 8, 64 channels) that
-train on a CPU in minutes.
+channels) as in the paper; ``small`` = six conv layers with a stride-2 stem (stride 8, 64
+channels) that train on a CPU in minutes.
+
+Normalisation (``norm``): ``batch`` for ``full`` (the released weights are VGG16-BN);
+``group`` (GroupNorm, 8 groups) for ``small``. The scene crops and the target views go
+through the backbone in separate batches whose statistics differ (a view is one object
+on black padding); with BatchNorm each is normalised by its own batch while training but
+both by the same running averages at test time, so the embedding the network learnt to
+match is not the one it gets. GroupNorm has no batch statistics.
 """
 from __future__ import annotations
 
@@ -25,10 +32,10 @@ MEAN = (0.485, 0.456, 0.406)
 STD = (0.229, 0.224, 0.225)
 
 CONFIGS: dict[str, dict] = {
-    "full": {"backbone": "full", "channels": 512, "stride": 16, "image_width": 960, "target_size": 80,
+    "full": {"backbone": "full", "norm": "batch", "channels": 512, "stride": 16, "image_width": 960, "target_size": 80,
              "n_views": 2, "anchor_base": 16, "anchor_ratios": [0.5, 1.0, 2.0], "anchor_scales": [1.0, 2.0, 4.0],
              "pre_nms": 6000, "rpn_nms": 0.7, "post_nms": 300},
-    "small": {"backbone": "small", "channels": 64, "stride": 8, "image_width": 320, "target_size": 48,
+    "small": {"backbone": "small", "norm": "group", "channels": 64, "stride": 8, "image_width": 320, "target_size": 32,
               "n_views": 2, "anchor_base": 8, "anchor_ratios": [0.5, 1.0, 2.0], "anchor_scales": [1.0, 2.0, 4.0],
               "pre_nms": 2000, "rpn_nms": 0.7, "post_nms": 300},
 }
@@ -43,8 +50,15 @@ def make_config(name_or_config) -> dict:
             raise ValueError(f"unknown TDID config {name_or_config!r}; known: {', '.join(CONFIGS)}")
         return dict(CONFIGS[name_or_config])
     cfg = dict(CONFIGS[name_or_config.get("backbone", "small")])
+    cfg["norm"] = "batch"  # configs saved before ``norm`` existed were all BatchNorm
     cfg.update(name_or_config)
+    if cfg["norm"] not in ("batch", "group"):
+        raise ValueError(f"unknown TDID norm {cfg['norm']!r}; known: batch, group")
     return cfg
+
+
+def _norm(cfg: dict, channels: int) -> nn.Module:
+    return nn.BatchNorm2d(channels) if cfg["norm"] == "batch" else nn.GroupNorm(math.gcd(8, channels), channels)
 
 
 def _backbone(cfg: dict) -> nn.Sequential:
@@ -55,7 +69,7 @@ def _backbone(cfg: dict) -> nn.Sequential:
             if v == "M":
                 layers.append(nn.MaxPool2d(2, 2))
             else:
-                layers += [nn.Conv2d(c_in, v, 3, padding=1), nn.BatchNorm2d(v), nn.ReLU(inplace=True)]
+                layers += [nn.Conv2d(c_in, v, 3, padding=1), _norm(cfg, v), nn.ReLU(inplace=True)]
                 c_in = v
         return nn.Sequential(*layers)
     if cfg["backbone"] == "small":
@@ -67,7 +81,7 @@ def _backbone(cfg: dict) -> nn.Sequential:
                 layers.append(nn.MaxPool2d(2, 2))
             else:
                 ci, co, st = v
-                layers += [nn.Conv2d(ci, co, 3, stride=st, padding=1), nn.BatchNorm2d(co), nn.ReLU(inplace=True)]
+                layers += [nn.Conv2d(ci, co, 3, stride=st, padding=1), _norm(cfg, co), nn.ReLU(inplace=True)]
         return nn.Sequential(*layers)
     raise ValueError(f"unknown backbone {cfg['backbone']!r}")
 

@@ -4,7 +4,9 @@ Samples: (scene, pose, target). With probability ``positive_fraction`` (0.6, as 
 a frame that shows the target (a GT box at least ``min_box_px`` on its smaller side at
 the network's input size), else a frame of the same scene that does not. Target views are
 augmented (crop, ±30° rotation, illumination, flip); scene frames get illumination
-jitter and horizontal flips. Loss: RPN cross-entropy + 10 × smooth-L1 (:func:`rpn_loss`).
+jitter and horizontal flips. Loss: RPN cross-entropy + 10 × smooth-L1 (:func:`rpn_loss`),
+plus the cross-entropy of the anchors on the other targets in the frame, as background
+(:func:`batch_loss`; this is what teaches the target's identity).
 The optimiser defaults to Adam (lr 1e-3), which trains the small backbone on a CPU in
 minutes; ``optimizer="sgd"`` with lr 1e-4, momentum 0.9, weight decay 5e-4 is the paper's.
 """
@@ -40,6 +42,13 @@ class TrainData:
     views: dict[tuple[int, int], list[np.ndarray]] = field(default_factory=dict)
     positives: list[Sample] = field(default_factory=list)
     negatives: dict[tuple[int, int], list[int]] = field(default_factory=dict)  # (scene, target) → poses
+    #: (scene, pose) → every target's boxes in that frame (network-input pixels)
+    frame_boxes: dict[tuple[int, int], dict[int, np.ndarray]] = field(default_factory=dict)
+
+    def others(self, scene: int, pose: int, target: int) -> np.ndarray:
+        """(m, 4) boxes of the *other* targets in a frame: the negatives that teach identity."""
+        boxes = [b for t, b in self.frame_boxes.get((scene, pose), {}).items() if t != target]
+        return np.concatenate(boxes) if boxes else np.zeros((0, 4))
 
 
 def collect(scenes, cfg: dict, *, min_box_px: float = 5.0, max_frames_per_scene: int | None = None,
@@ -75,6 +84,7 @@ def collect(scenes, cfg: dict, *, min_box_px: float = 5.0, max_frames_per_scene:
                 if len(b):
                     bx = b[:, :4].astype(np.float64) * fs
                     bx[:, 2:] += fs  # inclusive pixel boxes → continuous extent
+                    data.frame_boxes.setdefault((si, int(p)), {})[tid] = bx
                     small = np.minimum(bx[:, 2] - bx[:, 0], bx[:, 3] - bx[:, 1])
                     if (small >= min_box_px).any():
                         data.positives.append(Sample(si, int(p), tid, bx[small >= min_box_px]))
@@ -112,8 +122,12 @@ def _illum(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return np.clip(img.astype(np.float32) * gain + off, 0, 255).astype(np.uint8)
 
 
-def _crop(img: np.ndarray, boxes: np.ndarray, size, rng: np.random.Generator):
-    """A random (w, h) crop; for a positive, one that contains its first box (when it fits)."""
+def _crop(img: np.ndarray, boxes: np.ndarray, size, rng: np.random.Generator, others=None):
+    """A random (w, h) crop; for a positive, one that contains one of its boxes (when it fits).
+
+    Returns the crop and ``boxes`` in it (those keeping half their area); with ``others``,
+    also those boxes in the crop.
+    """
     h, w = img.shape[:2]
     cw, ch = min(int(size[0]), w), min(int(size[1]), h)
     if len(boxes):
@@ -125,25 +139,35 @@ def _crop(img: np.ndarray, boxes: np.ndarray, size, rng: np.random.Generator):
     else:
         x0, y0 = rng.integers(0, w - cw + 1), rng.integers(0, h - ch + 1)
     out = img[y0:y0 + ch, x0:x0 + cw]
-    if len(boxes):
-        nb = boxes - np.array([x0, y0, x0, y0], dtype=float)
-        cl = np.stack([nb[:, 0].clip(0, cw), nb[:, 1].clip(0, ch), nb[:, 2].clip(0, cw), nb[:, 3].clip(0, ch)], 1)
-        area = lambda q: (q[:, 2] - q[:, 0]).clip(0) * (q[:, 3] - q[:, 1]).clip(0)  # noqa: E731
-        boxes = cl[area(cl) >= 0.5 * area(nb)]
-    return out, boxes
+    shifted = _shift(boxes, x0, y0, cw, ch)
+    return (out, shifted) if others is None else (out, shifted, _shift(others, x0, y0, cw, ch))
+
+
+def _shift(boxes: np.ndarray, x0: int, y0: int, cw: int, ch: int) -> np.ndarray:
+    """Boxes in a crop at (x0, y0) of size (cw, ch): clipped, dropped if under half inside."""
+    if not len(boxes):
+        return boxes
+    nb = boxes - np.array([x0, y0, x0, y0], dtype=float)
+    cl = np.stack([nb[:, 0].clip(0, cw), nb[:, 1].clip(0, ch), nb[:, 2].clip(0, cw), nb[:, 3].clip(0, ch)], 1)
+    area = lambda q: (q[:, 2] - q[:, 0]).clip(0) * (q[:, 3] - q[:, 1]).clip(0)  # noqa: E731
+    return cl[area(cl) >= 0.5 * area(nb)]
+
+
+def _flip(boxes: np.ndarray, w: int) -> np.ndarray:
+    return np.stack([w - boxes[:, 2], boxes[:, 1], w - boxes[:, 0], boxes[:, 3]], axis=1) if len(boxes) else boxes
 
 
 def make_batch(data: TrainData, cfg: dict, batch: int, rng: np.random.Generator, *,
                positive_fraction: float = 0.6, augment: bool = True, crop=None,
                other_object_negatives: float = 0.0):
-    """(images (B,3,H,W), views (B,T,3,s,s), list of GT boxes (m,4) per image).
+    """(images (B,3,H,W), views (B,T,3,s,s), GT boxes (m,4) per image, other targets' boxes per image).
 
     ``crop`` = (w, h): train on random crops of that size (a positive's crop contains its
     box): the network is fully convolutional, so it runs on whole frames at test time.
     ``other_object_negatives``: the fraction of negatives that are a frame showing another
     target (crop around it) given this target's views (a frame that does not show it).
     """
-    imgs, views, gts = [], [], []
+    imgs, views, gts, others = [], [], [], []
     keys = [k for k in data.negatives if k in data.views and data.negatives[k]]
     for _ in range(batch):
         anchor_boxes = np.zeros((0, 4))
@@ -165,24 +189,25 @@ def make_batch(data: TrainData, cfg: dict, batch: int, rng: np.random.Generator,
                         si, tid = k
                         pose, anchor_boxes = o.pose, o.boxes
         img = data.frames[(si, pose)]
+        other = data.others(si, pose, tid)
         if crop is not None:
             if len(boxes) == 0 and len(anchor_boxes):
-                img, _ = _crop(img, anchor_boxes, crop, rng)
+                img, _, other = _crop(img, anchor_boxes, crop, rng, other)
             else:
-                img, boxes = _crop(img, boxes, crop, rng)
+                img, boxes, other = _crop(img, boxes, crop, rng, other)
         if augment:
             img = _illum(img, rng)
             if rng.random() < 0.5:
                 img = img[:, ::-1]
-                w = img.shape[1]
-                boxes = np.stack([w - boxes[:, 2], boxes[:, 1], w - boxes[:, 0], boxes[:, 3]], axis=1) if len(boxes) else boxes
+                boxes, other = _flip(boxes, img.shape[1]), _flip(other, img.shape[1])
         vs = data.views[(si, tid)]
         pick = rng.choice(len(vs), cfg["n_views"], replace=len(vs) < cfg["n_views"])
         tv = [augment_view(vs[i], rng) if augment else vs[i] for i in pick]
         imgs.append(normalise(np.ascontiguousarray(img)))
         views.append(torch.stack([normalise(square_view(v, cfg["target_size"])) for v in tv]))
         gts.append(torch.as_tensor(boxes, dtype=torch.float32).reshape(-1, 4))
-    return torch.stack(imgs), torch.stack(views), gts
+        others.append(torch.as_tensor(other, dtype=torch.float32).reshape(-1, 4))
+    return torch.stack(imgs), torch.stack(views), gts, others
 
 
 def _neg_set(data: TrainData, key) -> set:
@@ -193,10 +218,17 @@ def _neg_set(data: TrainData, key) -> set:
 
 
 def batch_loss(model: TDID, imgs: torch.Tensor, views: torch.Tensor, gts: list[torch.Tensor],
-               generator: torch.Generator | None = None, hard_negatives: int = 0,
-               hard_weight: float = 1.0) -> torch.Tensor:
-    """Mean per-image :func:`rpn_loss`; ``hard_negatives`` > 0 adds ``hard_weight`` × the mean CE
-    of that many highest-scoring non-target anchors (IoU < 0.3) per image."""
+               others: list[torch.Tensor] | None = None, generator: torch.Generator | None = None,
+               hard_negatives: int = 0, hard_weight: float = 1.0, other_weight: float = 1.0) -> torch.Tensor:
+    """Mean per-image :func:`rpn_loss`, plus two identity terms.
+
+    ``others`` (the other targets' boxes in each image): ``other_weight`` × the mean CE of
+    the anchors that would be positives of another object (IoU ≥ 0.5 with its box, < 0.3
+    with the target's), labelled background. Random anchor sampling draws them rarely, so
+    without this term the network learns "an object is here", not "this object".
+    ``hard_negatives`` > 0: ``hard_weight`` × the mean CE of that many highest-scoring
+    non-target anchors (IoU < 0.3) per image (online hard-negative mining).
+    """
     cls, box = model(imgs, views)
     hf, wf = model._feat_shape
     anchors = model.anchors(hf, wf)
@@ -204,6 +236,14 @@ def batch_loss(model: TDID, imgs: torch.Tensor, views: torch.Tensor, gts: list[t
     for i, gt in enumerate(gts):
         labels, reg = rpn_targets(anchors, gt, generator=generator)
         loss = rpn_loss(cls[i], box[i], labels, reg)
+        other = others[i] if others is not None else None
+        if other_weight > 0 and other is not None and other.numel():
+            on_other = box_iou(anchors, other).max(dim=1).values >= 0.5
+            if gt.numel():
+                on_other &= box_iou(anchors, gt).max(dim=1).values < 0.3
+            if on_other.any():
+                ce_other = -torch.log_softmax(cls[i][on_other], dim=1)[:, 0]
+                loss = loss + other_weight * ce_other.mean()
         if hard_negatives > 0:
             # online hard-negative mining: the CE of the top-scoring anchors that are not
             # the target (other objects score high when identity is not learnt)
@@ -230,7 +270,8 @@ def train(scenes, config: str | dict = "small", *, epochs: float = 5.0, batch: i
           optimizer: str = "adam", seed: int = 0, max_minutes: float | None = None,
           max_frames_per_scene: int | None = None, log=print, init: TDID | None = None,
           crop: tuple[int, int] | None = (192, 128), schedule: bool = True, hard_negatives: int = 0,
-          hard_weight: float = 1.0, other_object_negatives: float = 0.0) -> tuple[TDID, dict]:
+          hard_weight: float = 1.0, other_object_negatives: float = 0.0,
+          other_weight: float = 1.0) -> tuple[TDID, dict]:
     """Train a TDID on ``scenes``; returns the model (eval mode) and a training record.
 
     One epoch = ``len(positives) / positive_fraction`` samples. The learning rate warms up
@@ -270,9 +311,10 @@ def train(scenes, config: str | dict = "small", *, epochs: float = 5.0, batch: i
             for g in opt.param_groups:
                 g["lr"] = base_lr * min(1.0, (frac + 1e-3) / 0.05) * 0.5 * (1.0 + math.cos(math.pi * frac))
         step += 1
-        imgs, views, gts = make_batch(data, cfg, batch, rng, crop=crop, other_object_negatives=other_object_negatives)
-        loss = batch_loss(model, imgs, views, gts, generator=gen, hard_negatives=hard_negatives,
-                          hard_weight=hard_weight)
+        imgs, views, gts, others = make_batch(data, cfg, batch, rng, crop=crop,
+                                              other_object_negatives=other_object_negatives)
+        loss = batch_loss(model, imgs, views, gts, others, generator=gen, hard_negatives=hard_negatives,
+                          hard_weight=hard_weight, other_weight=other_weight)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -288,7 +330,7 @@ def train(scenes, config: str | dict = "small", *, epochs: float = 5.0, batch: i
     record = {"config": cfg, "epochs": epochs, "steps": step, "steps_planned": total, "batch": batch,
               "optimizer": optimizer, "lr": base_lr, "seed": seed, "crop": list(crop) if crop else None,
               "hard_negatives": hard_negatives, "hard_weight": hard_weight,
-              "other_object_negatives": other_object_negatives, "stopped_early": stopped, "frames": n_frames, "positives": len(data.positives),
+              "other_object_negatives": other_object_negatives, "other_weight": other_weight, "stopped_early": stopped, "frames": n_frames, "positives": len(data.positives),
               "train_seconds": round(time.time() - t1, 1), "read_seconds": round(t1 - t0, 1),
               "scenes": [s.name for s in scenes], "history": history}
     return model, record
