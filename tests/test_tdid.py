@@ -198,3 +198,18 @@ def test_other_target_term_penalises_firing_on_another_object():
     assert float(loss(other) - plain) > 3.0  # CE of "target" logits on background ≈ 4
     no_overlap = loss([torch.tensor([[8.0, 8.0, 24.0, 32.0]])])
     assert torch.isclose(no_overlap, plain)  # anchors on the target itself are never "other"
+
+
+def test_checkpoints_carry_no_denormal_weights(tmp_path):
+    # denormal floats (what weight decay leaves of unused weights) make CPU convolutions ~5× slower
+    torch.manual_seed(0)
+    m = TDID(TINY)
+    with torch.no_grad():
+        m.cls_head.weight[0, 0, 0, 0] = 1e-42
+        m.cls_head.weight[1, 0, 0, 0] = 1e-30  # small but normal: kept
+    p = save_checkpoint(m, tmp_path / "ck.pt")
+    raw = torch.load(p, weights_only=True)["state_dict"]["cls_head.weight"]
+    assert raw[0, 0, 0, 0] == 0 and raw[1, 0, 0, 0] == pytest.approx(1e-30)
+    back, _ = load_checkpoint(p)
+    tiny = torch.finfo(torch.float32).tiny
+    assert all(((v == 0) | (v.abs() >= tiny)).all() for v in back.state_dict().values() if v.is_floating_point())

@@ -126,9 +126,11 @@ def train(
     from avskit_detectors.tdid import require_torch
 
     torch = require_torch()
+    from avskit_detectors.tdid.core import fast_cpu_math, load_checkpoint, save_checkpoint
+
+    fast_cpu_math(torch)
     if threads > 0:
         torch.set_num_threads(threads)
-    from avskit_detectors.tdid.core import load_checkpoint, save_checkpoint
     from avskit_detectors.tdid.model import CONFIGS
     from avskit_detectors.tdid.train import train as run_training
 

@@ -78,6 +78,7 @@ class TDIDDetector(Detector):
         from .model import CONFIGS, TDID
 
         o = self.options
+        core.fast_cpu_math(torch)
         if o.backbone not in CONFIGS:
             raise OptionError(f"tdid.backbone must be one of {', '.join(CONFIGS)}, got {o.backbone!r}")
         if o.threads > 0:

@@ -92,6 +92,23 @@ def detect_boxes(model: TDID, bgr: np.ndarray, views: torch.Tensor, *, min_score
 
 
 # --------------------------------------------------------------------------- checkpoints
+def fast_cpu_math(torch_module=torch) -> None:
+    """Flush denormal floats to zero (CPU FTZ/DAZ).
+
+    Weights that weight decay drives towards 0 become denormal (~1e-40), and CPU
+    arithmetic on denormals is slow: a trained small TDID ran its training step 5× slower
+    than a fresh one. Call before the first torch operation of the process.
+    """
+    torch_module.set_flush_denormal(True)
+
+
+def flush_denormals(t: torch.Tensor) -> torch.Tensor:
+    """``t`` with its denormal (|x| < float32's smallest normal) entries set to 0, in place."""
+    if t.is_floating_point():
+        t[t.abs() < torch.finfo(t.dtype).tiny] = 0
+    return t
+
+
 def save_checkpoint(model: TDID, path: str | Path, meta: dict | None = None) -> Path:
     """A dict {format, version, config, state_dict, meta} with ``torch.save`` (atomic rename)."""
     import os
@@ -99,7 +116,7 @@ def save_checkpoint(model: TDID, path: str | Path, meta: dict | None = None) -> 
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+    state = {k: flush_denormals(v.detach().cpu().clone()) for k, v in model.state_dict().items()}
     payload = {"format": FORMAT, "version": VERSION, "config": dict(model.config), "state_dict": state,
                "meta": json.loads(json.dumps(meta or {}))}
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
@@ -161,7 +178,7 @@ def _load_state(model: TDID, state, path: Path) -> None:
         if tuple(state[k].shape) != tuple(v.shape):
             raise CheckpointError(f"TDID checkpoint {path} does not fit the {model.config['backbone']!r} network: "
                                   f"{k} has shape {tuple(state[k].shape)}, expected {tuple(v.shape)}")
-    model.load_state_dict({k: state[k].to(own[k].dtype) for k in own})
+    model.load_state_dict({k: flush_denormals(state[k].to(own[k].dtype)) for k in own})
 
 
 def _read_h5(path: Path, backbone: str):
