@@ -111,7 +111,10 @@ def generate(
     from rich.console import Console
 
     err = Console(stderr=True)
-    scene = _source("synthetic").load(f"{difficulty}-{seed}")
+    import copy
+
+    # a shallow copy: the source memoises its scenes, and other callers must keep the name
+    scene = copy.copy(_source("synthetic").load(f"{difficulty}-{seed}"))
     scene.name = scene_name
     from avskit_scenes.avd_writer import write_scene
 
