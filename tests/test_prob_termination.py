@@ -31,12 +31,24 @@ def test_R_stays_a_distribution_and_moves_the_right_way(tiny_scene):
     R0 = pd.R.copy()
     assert pd.update(no_det(tiny_scene, 0)) is None
     assert np.isclose(pd.R.sum(), 1.0) and (pd.R > 0).all()
-    # not detected: probabilities in the FOV fall, outside rise (d_in = 1 − F1 < d_out = F1)
+    # not detected: probabilities in the FOV fall, outside rise (d_in = 1 − F1 < d_out = 1)
     assert (pd.R[fov] < R0[fov]).all() and (pd.R[~fov] > R0[~fov]).all()
     # exact value of Eq. 1 with D normalised
-    d = np.where(fov, 0.3, 0.7)
+    d = np.where(fov, 0.3, 1.0)
     expected = R0 * d / (R0 * d).sum()
     assert np.allclose(pd.R, expected)
+
+
+@pytest.mark.parametrize("f1", [0.1, 0.31, 0.5, 0.9])
+def test_a_miss_never_makes_the_view_more_likely(tiny_scene, f1):
+    # with the paper's d_out = F1, a detector with F1 < 0.5 pushed belief *into* the view
+    # at every step without a detection, until PD exited there with nothing detected
+    pd = make_pd(tiny_scene, f1=f1, c=1000)
+    fov = tiny_scene.L[0]
+    R0 = pd.R.copy()
+    for _ in range(5):
+        assert pd.update(no_det(tiny_scene, 0)) is None
+    assert (pd.R[fov] < R0[fov]).all() and (pd.R[~fov] > R0[~fov]).all()
 
 
 def test_detection_raises_probability_near_the_detection(tiny_scene):

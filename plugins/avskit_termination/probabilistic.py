@@ -5,8 +5,17 @@ observation only:
 
 * target detected: ``d_j ∝ N(x_j; μ, σ²I)`` for j in the FOV, μ the detection's map
   point, with a floor ``ε`` (also outside the FOV);
-* not detected: ``d_j = 1 − F1`` in the FOV and ``d_j = F1`` outside. (The paper's
-  sentence swaps these; its Fig. 3 caption and the update's intent are as here.)
+* not detected: ``d_j = 1 − F1`` in the FOV (floored at ``ε``) and ``d_j = 1`` outside.
+
+  The paper (and DESIGN.md) put ``F1`` outside the FOV. Only the ratio of the two values
+  matters once D is normalised, and ``(1 − F1) / F1`` exceeds 1 when F1 < 0.5: with a
+  real detector (the shipped TDID's F1 is 0.31) each view *without* a detection made the
+  locations in view more likely than the rest, until PD exited on them with nothing
+  detected (POMP-PD SR 0.19 against POMP's 0.53 with ``tdid``; 68 % localisation
+  errors). ``1 − F1`` against 1 is the likelihood of a miss (F1 standing for the
+  recall) when the target is in view against when it is not: always ≤ 1, so a miss
+  always moves belief out of the view, by as much as the detector deserves. With perfect
+  detections (F1 = 1) both forms give the same D.
 
 D is normalised and the history vector R is updated ``p_j ← p_j d_j / Σ p d`` (Eq. 1).
 Exploration ends when a location j in the FOV has ``p_j ≥ τ = c / k`` (Eq. 2; the paper
@@ -74,7 +83,7 @@ class ProbTermination(TerminationRule):
             g = np.exp(-0.5 * d2 / self.options.sigma ** 2)
             d = np.where(fov, np.maximum(g, eps), eps)
         else:
-            d = np.where(fov, max(1.0 - self.f1, eps), max(self.f1, eps))
+            d = np.where(fov, max(1.0 - self.f1, eps), 1.0)
         return d / d.sum()
 
     def update(self, obs):
