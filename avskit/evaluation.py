@@ -473,8 +473,19 @@ def _watch_parent(ppid: int) -> None:
             os._exit(1)
 
 
-def _init_pool_worker(payload: dict, scene_blobs: dict) -> None:
+#: thread-pool variables a worker sets (unless the user did) before torch or numpy start theirs
+THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+def _init_pool_worker(payload: dict, scene_blobs: dict, threads: int = 1) -> None:
+    """Build the worker's components; ``threads`` = cores / workers for torch and BLAS.
+
+    Without the limit every worker's torch (``tdid``) starts one OpenMP thread per core,
+    and N workers × N spinning threads on N cores ran a tdid evaluation ~10× slower.
+    """
     global _WORKER
+    for var in THREAD_ENV:
+        os.environ.setdefault(var, str(threads))
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
     _WORKER = _Worker(payload, scene_blobs)
@@ -520,8 +531,9 @@ class _PoolRun:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        self.ex = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
-                                      initializer=_init_pool_worker, initargs=(payload, _scene_blobs(scenes)))
+        threads = max(1, (os.cpu_count() or 1) // workers)
+        self.ex = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_pool_worker,
+                                      initargs=(payload, _scene_blobs(scenes), threads))
         self.futures = [self.ex.submit(_run_task, t) for t in tasks]
 
     def __iter__(self):
