@@ -213,3 +213,26 @@ def test_checkpoints_carry_no_denormal_weights(tmp_path):
     back, _ = load_checkpoint(p)
     tiny = torch.finfo(torch.float32).tiny
     assert all(((v == 0) | (v.abs() >= tiny)).all() for v in back.state_dict().values() if v.is_floating_point())
+
+
+@pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="shipped checkpoint not built")
+def test_shipped_checkpoint_finds_targets_in_a_held_out_scene():
+    # syn_easy_1 is one of its calibration scenes, never seen in training
+    from avskit.calibration import iou_matrix
+    from avskit_scenes.synthetic import generate
+
+    s = generate("syn_easy_1")
+    det = get_registry().create("detector", "tdid", {"threads": "1"})
+    assert 0.2 < TDIDDetector.default_f1 < 0.6  # the shipped calibration's mean F1
+    rng = np.random.default_rng(0)
+    found = tried = 0
+    for tid, target in sorted(s.targets.items())[:6]:
+        det.reset(s, target, rng)
+        big = [p for p in range(s.n) if any(b[2] - b[0] >= 120 for b in s.boxes_of(p, tid))]
+        for p in rng.choice(big, min(4, len(big)), replace=False):
+            dets = det.detect(s, int(p), target)
+            gt = s.boxes_of(int(p), tid)[:, :4]
+            best = [d for d in dets if d.score >= 0.5]
+            found += bool(best) and iou_matrix(np.array([d.box for d in best]), gt).max() >= 0.5
+            tried += 1
+    assert tried >= 20 and found / tried >= 0.5, (found, tried)
