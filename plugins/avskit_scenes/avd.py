@@ -74,9 +74,7 @@ from __future__ import annotations
 import hashlib
 import inspect
 import json
-import math
 import os
-import tempfile
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 
@@ -444,19 +442,13 @@ def _nearest(locations: np.ndarray, p: np.ndarray) -> int:
 
 
 def _write_cache(path: Path, arrays: dict) -> None:
+    from avskit.fileio import atomic_write
+
     try:
-        fd, tmp = tempfile.mkstemp(prefix=".avskit_cache.", suffix=".npz", dir=str(path.parent))
+        with atomic_write(path, suffix=".npz") as tmp:
+            np.savez(tmp, **arrays)
     except OSError:
-        return  # read-only dataset: no cache
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except OSError:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
+        pass  # read-only dataset: no cache
 
 
 def _read_cache(path: Path, key: str) -> dict | None:

@@ -46,6 +46,7 @@ from typing import Callable
 import numpy as np
 
 from avskit.errors import DatasetError
+from avskit.fileio import atomic_write
 from avskit.scene import Scene
 
 from .avd import MAT_FIELDS, META_FILE, depth_name, read_instance_id_map
@@ -176,10 +177,8 @@ def merge_instance_id_map(root: Path, instances: dict[int, str]) -> None:
 
 
 def _atomic_text(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=str(path.parent))
-    with os.fdopen(fd, "w", encoding="utf-8") as f:
-        f.write(text)
-    os.replace(tmp, path)
+    with atomic_write(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
 
 
 def _json(path: Path, obj) -> None:

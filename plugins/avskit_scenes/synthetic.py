@@ -27,13 +27,13 @@ import hashlib
 import json
 import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from avskit.errors import SceneError
+from avskit.fileio import atomic_write
 from avskit.interfaces import SceneSource
 
 #: quick scenes: name → (difficulty, seed, AVD scene number)
@@ -189,17 +189,8 @@ def save_npz(scene, path: Path) -> None:
         meta=np.array(json.dumps(meta)),
     )
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npz", dir=str(path.parent))
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_write(path, suffix=".npz") as tmp:
+        np.savez(tmp, **arrays)
 
 
 def load_npz(path: Path):

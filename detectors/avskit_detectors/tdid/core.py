@@ -10,6 +10,7 @@ import torch
 
 from avskit.errors import CheckpointError
 
+from ..views import crop_nonzero
 from .model import MEAN, STD, TDID, decode, make_config, nms
 
 FORMAT = "avskit-tdid"
@@ -34,18 +35,10 @@ def resize_frame(bgr: np.ndarray, width: int) -> tuple[np.ndarray, float]:
     return out, s
 
 
-def crop_nonzero(view: np.ndarray) -> np.ndarray:
-    """A view crop without its zero padding."""
-    mask = view.reshape(view.shape[0], view.shape[1], -1).max(axis=2) > 0
-    if not mask.any():
-        return view
-    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-    return view[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]
-
-
 def square_view(view: np.ndarray, size: int) -> np.ndarray:
     """Longer side resized to ``size``, centred and zero-padded to size × size (uint8 BGR)."""
     v = crop_nonzero(view)
+    v = v if v.size else view  # an all-black view stays as it is
     h, w = v.shape[:2]
     s = size / max(h, w)
     nh, nw = max(1, int(round(h * s))), max(1, int(round(w * s)))
@@ -111,23 +104,15 @@ def flush_denormals(t: torch.Tensor) -> torch.Tensor:
 
 def save_checkpoint(model: TDID, path: str | Path, meta: dict | None = None) -> Path:
     """A dict {format, version, config, state_dict, meta} with ``torch.save`` (atomic rename)."""
-    import os
-    import tempfile
+    from avskit.fileio import atomic_write
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: flush_denormals(v.detach().cpu().clone()) for k, v in model.state_dict().items()}
     payload = {"format": FORMAT, "version": VERSION, "config": dict(model.config), "state_dict": state,
                "meta": json.loads(json.dumps(meta or {}))}
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_write(path) as tmp:
         torch.save(payload, tmp)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path
 
 
@@ -194,11 +179,3 @@ def _read_h5(path: Path, backbone: str):
     except OSError as exc:
         raise CheckpointError(f"TDID weights {path} are not a readable HDF5 file ({exc})") from None
     return make_config(backbone), state, {"source": str(path)}
-
-
-def _umask() -> int:
-    import os
-
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
