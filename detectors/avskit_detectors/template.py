@@ -15,8 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from avskit.errors import AvskitError
 from avskit.interfaces import Detection, Detector
+
+from .views import ViewCache
 
 
 def nms_boxes(boxes: np.ndarray, scores: np.ndarray, iou: float) -> list[int]:
@@ -74,27 +75,14 @@ class TemplateDetector(Detector):
 
     def __init__(self, options=None) -> None:
         super().__init__(options)
-        self._views: dict = {}
+        self._views = ViewCache(self.name, self._with_mirrored)
 
     def reset(self, scene, target, rng) -> None:
-        self._prepared(scene, target)
+        self._views.get(scene, target)
 
-    def _prepared(self, scene, target) -> list[np.ndarray]:
-        key = (id(scene), target.instance_id)
-        hit = self._views.get(key)
-        if hit is not None and hit[0] is scene:
-            return hit[1]
-        if scene.frames is None:
-            raise AvskitError(f"the template detector needs images, but scene {scene.name!r} has no frames "
-                              "(use --detector sim or gt for in-memory scenes)")
-        views = [_crop_nonzero(np.asarray(v)[..., :3]) for v in scene.frames.target_views(target.instance_id)]
-        views = [v for v in views if v.size]
-        if not views:
-            raise AvskitError(f"the template detector needs views of the target, but scene {scene.name!r} "
-                              f"has none for {target.name} ({target.instance_id})")
+    def _with_mirrored(self, views: list[np.ndarray]) -> list[np.ndarray]:
         if self.options.mirror:
-            views += [np.ascontiguousarray(v[:, ::-1]) for v in views]
-        self._views[key] = (scene, views)
+            views = views + [np.ascontiguousarray(v[:, ::-1]) for v in views]
         return views
 
     def _score(self, ncc: np.ndarray) -> np.ndarray:
@@ -105,7 +93,7 @@ class TemplateDetector(Detector):
         import cv2
 
         o = self.options
-        views = self._prepared(scene, target)
+        views = self._views.get(scene, target)
         frame = np.asarray(scene.frames.bgr(int(pose)))
         fh, fw = frame.shape[:2]
         s = min(1.0, o.work_width / fw)
@@ -147,11 +135,3 @@ class TemplateDetector(Detector):
             out.append(Detection((x0 * sx, y0 * sy, (x1 - 1) * sx, (y1 - 1) * sy), float(min(sc, 1.0)),
                                  target.instance_id))
         return out
-
-
-def _crop_nonzero(view: np.ndarray) -> np.ndarray:
-    mask = view.max(axis=2) > 0 if view.ndim == 3 else view > 0
-    if not mask.any():
-        return view[:0]
-    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-    return np.ascontiguousarray(view[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1])

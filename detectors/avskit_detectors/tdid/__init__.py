@@ -12,8 +12,10 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from avskit.errors import AvskitError, MissingExtraError, OptionError
+from avskit.errors import MissingExtraError, OptionError
 from avskit.interfaces import Detection, Detector
+
+from ..views import ViewCache
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 #: the shipped checkpoint and its calibration (held-out synthetic scenes)
@@ -89,30 +91,14 @@ class TDIDDetector(Detector):
         else:
             path = Path(o.checkpoint) if o.checkpoint else DEFAULT_CHECKPOINT
             self.model, self.meta = core.load_checkpoint(path, backbone=o.backbone if o.checkpoint else None)
-        self._views_cache: dict = {}
+        self._views = ViewCache(self.name, lambda views: core.views_tensor(views, self.model.config))
         self._core = core
 
     def reset(self, scene, target, rng) -> None:
-        self._views(scene, target)
-
-    def _views(self, scene, target):
-        key = (id(scene), target.instance_id)
-        hit = self._views_cache.get(key)
-        if hit is not None and hit[0] is scene:
-            return hit[1]
-        if scene.frames is None:
-            raise AvskitError(f"the tdid detector needs images, but scene {scene.name!r} has no frames "
-                              "(use --detector sim or gt for in-memory scenes)")
-        views = scene.frames.target_views(target.instance_id)
-        if not views:
-            raise AvskitError(f"the tdid detector needs views of the target, but scene {scene.name!r} has none "
-                              f"for {target.name} ({target.instance_id})")
-        t = self._core.views_tensor(list(views), self.model.config)
-        self._views_cache[key] = (scene, t)
-        return t
+        self._views.get(scene, target)
 
     def detect(self, scene, pose, target):
-        views = self._views(scene, target)
+        views = self._views.get(scene, target)
         bgr = scene.frames.bgr(int(pose))
         boxes, scores = self._core.detect_boxes(self.model, bgr, views, min_score=self.options.min_score,
                                                 nms_iou=self.options.nms_iou,
