@@ -7,7 +7,7 @@ Nothing here reads files: frames come from the Scene's lazy FrameSource.
 from __future__ import annotations
 
 import zlib
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Callable
 
 import numpy as np

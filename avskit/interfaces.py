@@ -12,7 +12,7 @@ episode's ``numpy.random.Generator``.
 """
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
+from abc import abstractmethod
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, ClassVar, Iterable, Protocol
 
