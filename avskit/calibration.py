@@ -25,6 +25,10 @@ from .errors import DatasetError
 #: magnitude TDID reaches on AVD at score ≥ 0.9 (its paper reports mAP@0.5 ≈ 0.34).
 DEFAULT_F1 = 0.5
 
+#: calibration file format marker and version (version 2 adds the "search" statistics)
+FORMAT = "avskit-calibration"
+VERSION = 2
+
 
 @dataclass(frozen=True)
 class F1Table:
@@ -49,20 +53,161 @@ def prf(tp: int, fp: int, fn: int) -> tuple[float, float, float]:
 
 
 def load_f1_table(path: str | Path) -> F1Table:
-    """Read a calibration file; :class:`DatasetError` naming the file when it is bad."""
+    """Per-class F1 of a calibration file (:func:`load_calibration` validates it)."""
+    return load_calibration(path).f1_table
+
+
+#: a class with fewer in-view frames than this uses the pooled recall (too few to estimate)
+MIN_CLASS_FRAMES = 20
+
+
+def _finite_unit(value, path, field: str, *, upper: float | None = 1.0) -> float:
+    """A float in [0, upper] (finite), else a one-line :class:`DatasetError`."""
+    import math
+
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise DatasetError(f"calibration file {path}: {field} must be a number, got {value!r}") from None
+    if not math.isfinite(v) or v < 0 or (upper is not None and v > upper):
+        bound = f"[0, {upper:g}]" if upper is not None else "≥ 0"
+        raise DatasetError(f"calibration file {path}: {field} must be finite and in {bound}, got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class DetectionModel:
+    """What PD needs to know of a detector for one class (DESIGN §4; plugins' ``prob``).
+
+    ``recall`` r = P(o = 1, true box | target in view); ``fp_rate`` f = P(o = 1 | target
+    not in view) per frame; ``sigma`` the per-axis spread (m) of a true positive's map
+    point; ``recall_by_distance`` pooled (min, max, recall) bins, used as a profile
+    scaled to the class's recall; ``repeat`` ρ = P(a false positive again near the same
+    place | it fired there before and the place is in view), None if never measured.
+    """
+
+    recall: float
+    fp_rate: float
+    sigma: float
+    source: str
+    recall_by_distance: tuple[tuple[float, float, float], ...] = ()
+    repeat: float | None = None
+    pooled_recall: float | None = None
+
+    def recall_at(self, distance):
+        """Recall at each distance (m): the class recall times the pooled distance profile."""
+        import numpy as np
+
+        d = np.asarray(distance, dtype=float)
+        if not self.recall_by_distance or not self.pooled_recall:
+            return np.full(d.shape, self.recall)
+        out = np.full(d.shape, self.recall)
+        for lo, hi, r in self.recall_by_distance:
+            sel = (d >= lo) & (d < hi)
+            out[sel] = self.recall * r / self.pooled_recall
+        return np.clip(out, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A validated calibration file: F1 per class (paper rule) and PD's detection model."""
+
+    path: str
+    f1_table: F1Table
+    classes: dict[int, dict]  # per-class "search" statistics (may be empty: version-1 files)
+    pooled: dict | None  # pooled "search" statistics
+
+    @property
+    def has_model(self) -> bool:
+        return self.pooled is not None
+
+    def model(self, instance_id: int) -> DetectionModel:
+        """The class's detection model (pooled values where the class has too few frames)."""
+        if self.pooled is None:
+            raise DatasetError(f"calibration file {self.path} has no search statistics (it was written by an "
+                               "older avskit): re-run `avskit detectors calibrate`, or use "
+                               "--termination-opt model=paper")
+        pooled, c = self.pooled, self.classes.get(int(instance_id))
+        recall = pooled["recall"]
+        fp_rate = pooled["fp_rate"]
+        if c is not None:
+            if (c.get("frames_in_view") or 0) >= MIN_CLASS_FRAMES and c.get("recall") is not None:
+                recall = c["recall"]
+            if (c.get("frames_out_of_view") or 0) >= MIN_CLASS_FRAMES and c.get("fp_rate") is not None:
+                fp_rate = c["fp_rate"]
+        bins = tuple((b["min"], float("inf") if b["max"] is None else b["max"], b["recall"])
+                     for b in pooled.get("recall_by_distance", ()) if b.get("recall") is not None
+                     and b.get("frames", 0) >= MIN_CLASS_FRAMES)
+        rep = (pooled.get("fp_repeat") or {}).get("repeat")
+        return DetectionModel(recall=recall, fp_rate=fp_rate, sigma=pooled.get("sigma") or 0.0,
+                              source=self.path, recall_by_distance=bins, repeat=rep,
+                              pooled_recall=pooled["recall"])
+
+
+def _check_search(stats: dict, path, where: str) -> dict:
+    """Validate one "search" block (values in [0, 1], σ ≥ 0)."""
+    if not isinstance(stats, dict):
+        raise DatasetError(f"calibration file {path}: {where} must be an object")
+    out = dict(stats)
+    for key in ("recall", "fp_rate", "fp_rate_in_view", "precision"):
+        if out.get(key) is not None:
+            out[key] = _finite_unit(out[key], path, f"{where}.{key}")
+    if out.get("sigma") is not None:
+        out["sigma"] = _finite_unit(out["sigma"], path, f"{where}.sigma", upper=None)
+    for i, b in enumerate(out.get("recall_by_distance") or []):
+        if b.get("recall") is not None:
+            _finite_unit(b["recall"], path, f"{where}.recall_by_distance[{i}].recall")
+    rep = (out.get("fp_repeat") or {}).get("repeat")
+    if rep is not None:
+        _finite_unit(rep, path, f"{where}.fp_repeat.repeat")
+    return out
+
+
+def load_calibration(path: str | Path) -> Calibration:
+    """Read and validate a calibration file; one-line :class:`DatasetError` naming the file
+    and the field when it is missing, not JSON, or holds a value that is not a finite
+    number in its range."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_bytes().decode("utf-8"))
     except FileNotFoundError:
         raise DatasetError(f"calibration file not found: {path}") from None
+    except IsADirectoryError:
+        raise DatasetError(f"calibration file {path} is a directory") from None
+    except PermissionError:
+        raise DatasetError(f"calibration file {path}: permission denied") from None
+    except UnicodeDecodeError:
+        raise DatasetError(f"calibration file {path} is not a text (JSON) file") from None
     except json.JSONDecodeError as exc:
         raise DatasetError(f"calibration file {path}: malformed JSON at line {exc.lineno} column {exc.colno}") from None
-    try:
-        per = {int(k): float(v["f1"]) for k, v in data["classes"].items()}
-        mean = data.get("mean", {}).get("f1")
-    except (KeyError, TypeError, ValueError, AttributeError) as exc:
-        raise DatasetError(f"calibration file {path}: expected 'classes' with per-class 'f1' ({exc})") from None
-    return F1Table(per, None if mean is None else float(mean), str(path))
+    if not isinstance(data, dict) or not isinstance(data.get("classes"), dict):
+        raise DatasetError(f"calibration file {path}: expected an object with 'classes' (from `avskit detectors calibrate`)")
+    per_f1: dict[int, float] = {}
+    search: dict[int, dict] = {}
+    for key, v in data["classes"].items():
+        try:
+            cid = int(key)
+        except ValueError:
+            raise DatasetError(f"calibration file {path}: class key {key!r} is not an instance id") from None
+        if not isinstance(v, dict) or "f1" not in v:
+            raise DatasetError(f"calibration file {path}: classes.{key} needs 'f1'")
+        per_f1[cid] = _finite_unit(v["f1"], path, f"classes.{key}.f1")
+        for m in ("precision", "recall"):
+            if m in v:
+                _finite_unit(v[m], path, f"classes.{key}.{m}")
+        if "search" in v:
+            search[cid] = _check_search(v["search"], path, f"classes.{key}.search")
+    mean = data.get("mean", {})
+    mean_f1 = mean.get("f1") if isinstance(mean, dict) else None
+    if mean_f1 is not None:
+        mean_f1 = _finite_unit(mean_f1, path, "mean.f1")
+    pooled = None
+    if "search" in data:
+        pooled = _check_search(data["search"], path, "search")
+        for key in ("recall", "fp_rate"):
+            if pooled.get(key) is None:
+                raise DatasetError(f"calibration file {path}: search.{key} is missing (no frames of that kind)")
+    return Calibration(str(path), F1Table(per_f1, mean_f1, str(path)), search, pooled)
 
 
 # --------------------------------------------------------------------------- measuring
@@ -136,11 +281,16 @@ def match_frame(boxes, scores, gt, *, iou_threshold: float = IOU_THRESHOLD,
 def calibrate(detector, scenes, *, max_frames: int | None = None, seed: int = 0,
               iou_threshold: float = IOU_THRESHOLD, score_threshold: float | None = None,
               on_frame=None) -> dict:
-    """Run a target-driven ``detector`` over scenes and count TP/FP/FN per target class.
+    """Run a target-driven ``detector`` over scenes; box-level and search-level statistics.
 
     For each scene and each of its targets, the detector is reset (rng from
     ``(seed, scene index, instance id)``) and run on every frame — or on ``max_frames``
-    frames drawn uniformly (:func:`sample_frames`) — and its boxes are matched to that instance's GT boxes. ``on_frame()`` is called once
+    frames drawn uniformly (:func:`sample_frames`). Its boxes are matched to that
+    instance's GT boxes (TP/FP/FN, precision, recall, F1 at IoU ≥ ``iou_threshold`` and
+    score ≥ ``score_threshold``), and the episode runner's observation of the frame is
+    recorded (:func:`observe_frames`): PD's recall, false-positive rate per frame,
+    precision and σ (:func:`search_stats`), the recall by distance and how often false
+    positives repeat at one place (:func:`repeat_stats`). ``on_frame()`` is called once
     per frame (progress). Returns the calibration file's content (module docstring).
     """
     import numpy as np
@@ -149,25 +299,22 @@ def calibrate(detector, scenes, *, max_frames: int | None = None, seed: int = 0,
 
     thr = SCORE_THRESHOLD if score_threshold is None else score_threshold
     counts: dict[int, ClassCounts] = {}
+    rows: dict[int, list[FrameObs]] = {}
+    repeats = []
     for si, scene in enumerate(scenes):
         for tid, target in sorted(scene.targets.items()):
             rng = np.random.default_rng([seed, si, tid])
             frames = sample_frames(scene, tid, max_frames, rng)
             detector.reset(scene, target, rng)
-            c = counts.setdefault(tid, ClassCounts(target.name))
-            for pose in frames:
-                dets = detector.detect(scene, int(pose), target)
-                boxes = [d.box for d in dets]
-                scores = [d.score for d in dets]
-                tp, fp, fn = match_frame(boxes, scores, scene.boxes_of(int(pose), tid),
-                                         iou_threshold=iou_threshold, score_threshold=thr)
-                c.tp += tp
-                c.fp += fp
-                c.fn += fn
-                c.frames += 1
-                if on_frame is not None:
-                    on_frame()
-    return calibration_dict(detector, [s.name for s in scenes], counts, iou_threshold, thr)
+            obs, c = observe_frames(detector, scene, target, frames, score_threshold=thr,
+                                    iou_threshold=iou_threshold, on_frame=on_frame)
+            prev = counts.setdefault(tid, ClassCounts(target.name))
+            prev.tp, prev.fp, prev.fn, prev.frames = (prev.tp + c.tp, prev.fp + c.fp, prev.fn + c.fn,
+                                                      prev.frames + c.frames)
+            rows.setdefault(tid, []).extend(obs)
+            repeats.append(repeat_stats(scene, obs))
+    return calibration_dict(detector, [s.name for s in scenes], counts, iou_threshold, thr,
+                            rows=rows, repeats=repeats)
 
 
 def sample_frames(scene, instance_id: int, max_frames: int | None, rng) -> "list[int]":
@@ -184,19 +331,35 @@ def sample_frames(scene, instance_id: int, max_frames: int | None, rng) -> "list
 
 
 def calibration_dict(detector, scene_names, counts: dict[int, ClassCounts], iou_threshold: float,
-                     score_threshold: float) -> dict:
-    """The JSON content of a calibration file from per-class counts."""
+                     score_threshold: float, *, rows: "dict[int, list[FrameObs]] | None" = None,
+                     repeats: "list[dict] | None" = None) -> dict:
+    """The JSON content of a calibration file from per-class counts (and frame records)."""
     classes = {str(k): counts[k].as_dict() for k in sorted(counts)}
-    rows = [v for v in classes.values() if v["tp"] + v["fp"] + v["fn"] > 0]
-    mean = {m: round(sum(v[m] for v in rows) / len(rows), 4) if rows else 0.0
+    if rows:
+        for k, r in rows.items():
+            classes[str(k)]["search"] = search_stats(r)
+    scored = [v for v in classes.values() if v["tp"] + v["fp"] + v["fn"] > 0]
+    mean = {m: round(sum(v[m] for v in scored) / len(scored), 4) if scored else 0.0
             for m in ("precision", "recall", "f1")}
     tp, fp, fn = (sum(c.__dict__[m] for c in counts.values()) for m in ("tp", "fp", "fn"))
     p, r, f = prf(tp, fp, fn)
     desc = detector.describe() if hasattr(detector, "describe") else {"name": str(detector), "options": {}}
-    return {"detector": desc["name"], "detector_options": desc["options"], "scenes": list(scene_names),
+    data = {"format": FORMAT, "version": VERSION,
+            "detector": desc["name"], "detector_options": desc["options"], "scenes": list(scene_names),
             "iou_threshold": iou_threshold, "score_threshold": score_threshold, "classes": classes,
             "mean": mean, "pooled": {"tp": tp, "fp": fp, "fn": fn, "precision": round(p, 4),
                                      "recall": round(r, 4), "f1": round(f, 4)}}
+    if rows:
+        everything = [x for r in rows.values() for x in r]
+        pooled = search_stats(everything)
+        pooled["recall_by_distance"] = recall_by_distance(everything)
+        pairs = sum(x["pairs"] for x in repeats or [])
+        hits = sum(x["repeats"] for x in repeats or [])
+        ind = [x["independent"] for x in repeats or [] if x["independent"] is not None]
+        pooled["fp_repeat"] = {"radius": REPEAT_RADIUS, "pairs": pairs, "repeat": _ratio(hits, pairs),
+                               "independent": round(sum(ind) / len(ind), 4) if ind else None}
+        data["search"] = pooled
+    return data
 
 
 def write_calibration(data: dict, path: str | Path) -> Path:
@@ -208,3 +371,155 @@ def write_calibration(data: dict, path: str | Path) -> Path:
     with atomic_write(path) as tmp:
         tmp.write_text(json.dumps(data, indent=2) + "\n")
     return path
+
+
+# --------------------------------------------------------------------------- search level
+#: distance bins (m, from the pose to the target location) of the recall profile
+DISTANCE_BINS = (0.0, 1.0, 2.0, 3.0, 4.5, float("inf"))
+#: radius (m) within which a later false positive counts as the same look-alike
+REPEAT_RADIUS = 0.5
+
+
+@dataclass
+class FrameObs:
+    """What PD sees in one frame of one (scene, target): the episode runner's observation."""
+
+    pose: int
+    in_view: bool  # target location in L[pose] (PD's "j in view" for j = the true location)
+    detected: bool  # o = 1: a confident detection localised inside the FOV
+    tp: bool  # o = 1 and the best box has IoU ≥ 0.5 with a GT box of the target
+    location: int  # the best detection's candidate location (−1 if none)
+    error: float  # distance (m) of the detection's map point to the target (nan if none)
+    distance: float  # distance (m) from the pose to the target location
+    fov_size: int
+
+
+class _Recorder:
+    """Wraps a detector and keeps the raw boxes of the last call (for box-level counts)."""
+
+    def __init__(self, detector):
+        self.detector, self.last = detector, []
+        self.name = getattr(detector, "name", "detector")
+
+    def detect(self, scene, pose, target):
+        self.last = self.detector.detect(scene, pose, target)
+        return self.last
+
+
+def observe_frames(detector, scene, target, frames, *, score_threshold: float, iou_threshold: float,
+                   on_frame=None) -> "tuple[list[FrameObs], ClassCounts]":
+    """Run the episode runner's observation (:meth:`avskit.episode.EpisodeEnv.observe`) on
+    ``frames`` and return one :class:`FrameObs` per frame plus the box-level counts."""
+    import numpy as np
+
+    from .episode import EpisodeEnv
+
+    rec = _Recorder(detector)
+    env = EpisodeEnv(scene, target, 0, rec, max_moves=1, score_threshold=score_threshold)
+    counts = ClassCounts(target.name)
+    out = []
+    tx = np.asarray(target.position[:2], dtype=float)
+    for pose in frames:
+        env.pose = int(pose)
+        obs = env.observe()
+        gt = scene.boxes_of(int(pose), target.instance_id)
+        tp, fp, fn = match_frame([d.box for d in rec.last], [d.score for d in rec.last], gt,
+                                 iou_threshold=iou_threshold, score_threshold=score_threshold)
+        counts.tp += tp
+        counts.fp += fp
+        counts.fn += fn
+        counts.frames += 1
+        best_tp, loc, err = False, -1, float("nan")
+        if obs.detected:
+            d = obs.detections[0]
+            loc = int(d.location)
+            err = float(np.hypot(*(np.asarray(d.point, float) - tx)))
+            best_tp = bool(len(gt)) and float(iou_matrix([d.box], gt).max()) >= iou_threshold
+        out.append(FrameObs(int(pose), bool(scene.L[pose, target.location]), obs.detected, best_tp, loc, err,
+                            float(np.hypot(*(scene.poses[pose, :2] - tx))), int(scene.L[pose].sum())))
+        if on_frame is not None:
+            on_frame()
+    return out, counts
+
+
+def search_stats(rows: "list[FrameObs]") -> dict:
+    """Recall, false-positive rate, precision and σ of PD's observation from frame records.
+
+    * ``recall`` r = P(o = 1 and a true box | target location in view);
+    * ``fp_rate`` f = P(o = 1 | target location not in view): every such detection is false;
+    * ``fp_rate_in_view`` = P(o = 1 with a false box | target in view);
+    * ``precision`` = P(true box | o = 1) over all frames;
+    * ``sigma`` (m): per-axis spread of true positives' map points around the target,
+      sqrt(mean error² / 2) (0 for a detector that reports the exact position).
+    """
+    import math
+
+    inv = [r for r in rows if r.in_view]
+    out = [r for r in rows if not r.in_view]
+    det = [r for r in rows if r.detected]
+    tps = [r for r in det if r.tp and r.in_view]
+    errs = [r.error for r in tps if not math.isnan(r.error)]
+    return {
+        "frames_in_view": len(inv), "frames_out_of_view": len(out),
+        "recall": _ratio(sum(r.detected and r.tp for r in inv), len(inv)),
+        "fp_rate": _ratio(sum(r.detected for r in out), len(out)),
+        "fp_rate_in_view": _ratio(sum(r.detected and not r.tp for r in inv), len(inv)),
+        "precision": _ratio(sum(r.tp for r in det), len(det)),
+        "true_positives": len(tps),
+        "sigma": round(math.sqrt(sum(e * e for e in errs) / (2 * len(errs))), 4) if errs else None,
+    }
+
+
+def recall_by_distance(rows: "list[FrameObs]", bins=DISTANCE_BINS) -> list[dict]:
+    """PD's recall per distance bin (pose → target location), target in view."""
+    out = []
+    for lo, hi in zip(bins[:-1], bins[1:]):
+        sel = [r for r in rows if r.in_view and lo <= r.distance < hi]
+        out.append({"min": lo, "max": None if hi == float("inf") else hi, "frames": len(sel),
+                    "recall": _ratio(sum(r.detected and r.tp for r in sel), len(sel))})
+    return out
+
+
+def repeat_stats(scene, rows: "list[FrameObs]", radius: float = REPEAT_RADIUS) -> dict:
+    """How often a false positive comes back at the same place (the look-alike effect).
+
+    For every false positive at location m and every *other* frame of the same (scene,
+    target) that has m in view, count whether a false positive landed within ``radius`` of
+    m there (``repeat`` = that fraction). ``independent`` is the same fraction for a random
+    in-view location instead of m: what it would be if false positives were independent
+    of place. ``repeat`` ≫ ``independent`` means repeated false positives are one cause
+    seen again, not new evidence.
+    """
+    import numpy as np
+
+    fps = [r for r in rows if r.detected and not r.tp]
+    if not fps:
+        return {"pairs": 0, "repeats": 0, "repeat": None, "independent": None, "radius": radius}
+    locs = scene.locations
+    fp_loc = {r.pose: r.location for r in fps}
+    poses = np.array([r.pose for r in rows])
+    pairs = hits = 0
+    base_pairs = base_hits = 0.0
+    rng = np.random.default_rng(0)
+    for r in fps:
+        m = r.location
+        near_m = np.hypot(*(locs - locs[m]).T) <= radius
+        others = poses[(poses != r.pose) & scene.L[poses, m]]
+        for p in others:
+            pairs += 1
+            q = fp_loc.get(int(p), -1)
+            hits += q >= 0 and bool(near_m[q])
+        # the same count for a random location in view of the FP's frame
+        fov = np.flatnonzero(scene.L[r.pose])
+        m2 = int(rng.choice(fov))
+        near2 = np.hypot(*(locs - locs[m2]).T) <= radius
+        for p in poses[(poses != r.pose) & scene.L[poses, m2]]:
+            base_pairs += 1
+            q = fp_loc.get(int(p), -1)
+            base_hits += q >= 0 and bool(near2[q])
+    return {"pairs": pairs, "repeats": hits, "repeat": _ratio(hits, pairs),
+            "independent": _ratio(base_hits, base_pairs), "radius": radius}
+
+
+def _ratio(a, b) -> float | None:
+    return round(a / b, 4) if b else None

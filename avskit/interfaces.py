@@ -124,8 +124,16 @@ class Detector(Component):
     def detect(self, scene: "Scene", pose: int, target: "Target") -> list[Detection]:
         """Boxes claimed to be ``target`` in the frame of ``pose`` (any score)."""
 
-    #: per-class F1 used by PD when no calibration file is given (None: termination's default)
+    #: per-class F1 used by PD's ``paper``/``floor`` models when no calibration file is
+    #: given (None: termination's default)
     default_f1: ClassVar[float | None] = None
+
+    def default_calibration(self) -> "str | None":
+        """Path of a calibration file (``avskit detectors calibrate``) that describes this
+        detector *as configured*, measured on non-benchmark scenes; PD's ``derived`` model
+        reads it when the user gives none. None: no such file (PD then uses a generic
+        model and says so in the results)."""
+        return None
 
 
 @dataclass(frozen=True)

@@ -24,8 +24,9 @@ def det_at(scene, pose, loc):
     return Observation(pose, (Detection((0, 0, 5, 5), 0.95, 1, p, loc),), scene.L[pose])
 
 
+# --------------------------------------------------------------------------- floor (avskit 0.1)
 def test_R_stays_a_distribution_and_moves_the_right_way(tiny_scene):
-    pd = make_pd(tiny_scene, f1=0.7)
+    pd = make_pd(tiny_scene, model="floor", f1=0.7)
     fov = tiny_scene.L[0]
     assert fov.any() and (~fov).any()
     R0 = pd.R.copy()
@@ -43,7 +44,7 @@ def test_R_stays_a_distribution_and_moves_the_right_way(tiny_scene):
 def test_a_miss_never_makes_the_view_more_likely(tiny_scene, f1):
     # with the paper's d_out = F1, a detector with F1 < 0.5 pushed belief *into* the view
     # at every step without a detection, until PD exited there with nothing detected
-    pd = make_pd(tiny_scene, f1=f1, c=1000)
+    pd = make_pd(tiny_scene, model="floor", f1=f1, c=1000)
     fov = tiny_scene.L[0]
     R0 = pd.R.copy()
     for _ in range(5):
@@ -52,7 +53,7 @@ def test_a_miss_never_makes_the_view_more_likely(tiny_scene, f1):
 
 
 def test_detection_raises_probability_near_the_detection(tiny_scene):
-    pd = make_pd(tiny_scene, f1=0.7, c=100)  # high threshold: no exit, just the update
+    pd = make_pd(tiny_scene, model="floor", f1=0.7, c=100)  # high threshold: no exit, just the update
     pose = 0
     loc = int(np.flatnonzero(tiny_scene.L[pose])[0])
     before = pd.R.copy()
@@ -64,7 +65,7 @@ def test_detection_raises_probability_near_the_detection(tiny_scene):
 
 
 def test_exit_when_a_location_in_view_reaches_tau(tiny_scene):
-    pd = make_pd(tiny_scene, f1=0.7, c=2)
+    pd = make_pd(tiny_scene, model="floor", f1=0.7, c=2)
     assert pd.tau == pytest.approx(2 / tiny_scene.k)
     pose = 0
     loc = int(np.flatnonzero(tiny_scene.L[pose])[0])
@@ -78,7 +79,7 @@ def test_exit_when_a_location_in_view_reaches_tau(tiny_scene):
 
 
 def test_floor_means_no_permanent_zero(tiny_scene):
-    pd = make_pd(tiny_scene, f1=1.0)  # perfect detector: d_in = ε, never 0
+    pd = make_pd(tiny_scene, model="floor", f1=1.0)  # perfect detector: d_in = ε, never 0
     for _ in range(20):
         pd.update(no_det(tiny_scene, 0))
     assert (pd.R > 0).all() and np.isfinite(pd.R).all()
@@ -87,13 +88,13 @@ def test_floor_means_no_permanent_zero(tiny_scene):
 def test_f1_from_calibration_file(tiny_scene, tmp_path):
     f = tmp_path / "calib.json"
     f.write_text(json.dumps({"classes": {"1": {"f1": 0.42}}, "mean": {"f1": 0.6}}))
-    pd = make_pd(tiny_scene, calibration=f)
+    pd = make_pd(tiny_scene, model="floor", calibration=f)
     assert pd.f1 == pytest.approx(0.42)
     assert pd.describe()["f1_source"] == str(f)
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
     with pytest.raises(DatasetError, match="bad.json"):
-        make_pd(tiny_scene, calibration=bad)
+        make_pd(tiny_scene, model="floor", calibration=bad)
 
 
 def test_detection_termination_exits_at_first_detection(tiny_scene):
@@ -102,3 +103,143 @@ def test_detection_termination_exits_at_first_detection(tiny_scene):
     assert t.update(no_det(tiny_scene, 0)) is None
     ex = t.update(det_at(tiny_scene, 0, 2))
     assert ex.location == 2 and ex.reason == "detection"
+
+
+# --------------------------------------------------------------------------- derived model
+def calib_file(tmp_path, *, recall=0.6, fp_rate=0.1, sigma=0.2, repeat=None, bins=None, name="c.json"):
+    search = {"recall": recall, "fp_rate": fp_rate, "sigma": sigma, "precision": 0.5,
+              "frames_in_view": 100, "frames_out_of_view": 100}
+    if bins is not None:
+        search["recall_by_distance"] = bins
+    if repeat is not None:
+        search["fp_repeat"] = {"radius": 0.5, "pairs": 10, "repeat": repeat, "independent": 0.01}
+    f = tmp_path / name
+    f.write_text(json.dumps({"classes": {"1": {"f1": 0.5}}, "mean": {"f1": 0.5}, "search": search}))
+    return f
+
+
+@pytest.mark.parametrize("r", [0.1, 0.28, 0.6, 0.95])
+def test_a_miss_multiplies_the_view_by_exactly_one_minus_recall(tiny_scene, tmp_path, r):
+    pd = make_pd(tiny_scene, calibration=calib_file(tmp_path, recall=r))
+    fov = tiny_scene.L[0]
+    R0 = pd.R.copy()
+    assert pd.update(no_det(tiny_scene, 0)) is None
+    expected = R0 * np.where(fov, 1 - r, 1.0)
+    assert np.allclose(pd.R, expected / expected.sum())
+    # before normalising: in-view mass × (1 − r), the rest × 1
+    d = pd.D
+    assert np.allclose(d[fov] / d[~fov][0], 1 - r)
+
+
+def test_a_detection_follows_the_derivation(tiny_scene, tmp_path):
+    r, f, sigma = 0.6, 0.1, 0.2
+    pd = make_pd(tiny_scene, calibration=calib_file(tmp_path, recall=r, fp_rate=f, sigma=sigma), confidence=1.0)
+    pose = 0
+    fov = tiny_scene.L[pose]
+    F = np.flatnonzero(fov)
+    m = int(F[0])
+    pd.update(det_at(tiny_scene, pose, m))
+    x = tiny_scene.locations
+    g = np.exp(-0.5 * np.sum((x[F][:, None] - x[F][None]) ** 2, axis=2) / sigma ** 2)  # g[m', j]
+    K = g[0] / g.sum(axis=0)  # K(m, j) for j in F
+    fp = f / len(F)
+    want = np.full(tiny_scene.k, fp)
+    want[F] = r * K + (1 - r) * fp
+    assert np.allclose(pd.D, want / want.sum())
+    # the floor is the false-positive term: d_out / d_m = f/|F| / (r K(m,m) + (1 − r) f/|F|)
+    assert pd.D[~fov][0] / pd.D[m] == pytest.approx(fp / (r * K[0] + (1 - r) * fp))
+
+
+def test_no_false_positives_means_no_floor(tiny_scene, tmp_path):
+    pd = make_pd(tiny_scene, calibration=calib_file(tmp_path, recall=0.97, fp_rate=0.0, sigma=0.0))
+    pose = 0
+    m = int(np.flatnonzero(tiny_scene.L[pose])[0])
+    ex = pd.update(det_at(tiny_scene, pose, m))
+    assert (pd.D[~tiny_scene.L[pose]] == 0).all()
+    assert pd.R[m] == pytest.approx(1.0)
+    assert ex is not None and ex.location == m  # one detection of a detector without FPs settles it
+
+
+def test_gt_uses_its_shipped_calibration(tiny_scene):
+    pd = make_pd(tiny_scene)
+    dm = pd.describe()["detection_model"]
+    assert dm["fp_rate"] == 0.0 and 0.9 < dm["recall"] <= 1.0
+    assert dm["source"].endswith("gt.json")
+
+
+def test_sticky_repeats_count_less(tiny_scene, tmp_path):
+    pose = 0
+    m = int(np.flatnonzero(tiny_scene.L[pose])[0])
+    cal = calib_file(tmp_path, recall=0.5, fp_rate=0.2, sigma=0.2, repeat=0.4)
+    ind = make_pd(tiny_scene, calibration=cal, repeats="independent", confidence=1.0)
+    sticky = make_pd(tiny_scene, calibration=cal, repeats="sticky", confidence=1.0)
+    for pd in (ind, sticky):
+        pd.update(det_at(tiny_scene, pose, m))
+    assert np.allclose(ind.R, sticky.R)  # the first detection is the same evidence
+    for pd in (ind, sticky):
+        pd.update(det_at(tiny_scene, pose, m))
+    assert sticky.R[m] < ind.R[m]
+    # the repeat's false-positive likelihood is ρ
+    F = np.flatnonzero(tiny_scene.L[pose])
+    assert sticky.D[~tiny_scene.L[pose]][0] / sticky.D.sum() == pytest.approx(sticky.D[~tiny_scene.L[pose]][0])
+    raw = sticky._derived_likelihood(det_at(tiny_scene, pose, m))
+    assert raw[~tiny_scene.L[pose]][0] == pytest.approx(0.4)
+    assert ind._derived_likelihood(det_at(tiny_scene, pose, m))[~tiny_scene.L[pose]][0] == pytest.approx(0.2 / len(F))
+
+
+def test_recall_by_distance_scales_the_class_recall(tiny_scene, tmp_path):
+    bins = [{"min": 0.0, "max": 1.0, "frames": 50, "recall": 0.9},
+            {"min": 1.0, "max": None, "frames": 50, "recall": 0.3}]
+    pd = make_pd(tiny_scene, calibration=calib_file(tmp_path, recall=0.6, bins=bins))
+    obs = no_det(tiny_scene, 0)
+    r = pd.recall_in_view(obs)
+    dist = np.hypot(*(tiny_scene.locations - tiny_scene.poses[0, :2]).T)
+    assert np.allclose(r[dist < 1.0], 0.9) and np.allclose(r[dist >= 1.0], 0.3)
+
+
+def test_posterior_exit_and_paper_tau(tiny_scene, tmp_path):
+    cal = calib_file(tmp_path, recall=0.6, fp_rate=0.05, sigma=0.01)
+    pose = 0
+    m = int(np.flatnonzero(tiny_scene.L[pose])[0])
+    strict = make_pd(tiny_scene, calibration=cal, confidence=0.999)
+    assert strict.update(det_at(tiny_scene, pose, m)) is None  # one detection is not enough here
+    tau = make_pd(tiny_scene, calibration=cal, exit="tau", c=2)
+    assert tau.update(det_at(tiny_scene, pose, m)) is not None  # c/k (small k here: c = 2) at once
+
+
+def test_paper_model_is_the_literal_rule(tiny_scene):
+    pd = make_pd(tiny_scene, model="paper", f1=0.8, c=1000)
+    fov = tiny_scene.L[0]
+    pd.update(no_det(tiny_scene, 0))
+    d = np.where(fov, 0.8, 0.2)
+    assert np.allclose(pd.D, d / d.sum())
+    pd.update(det_at(tiny_scene, 0, int(np.flatnonzero(fov)[0])))
+    assert (pd.D[~fov] == 0).all()
+
+
+@pytest.mark.parametrize("content, field", [
+    ({"classes": {"1": {"f1": float("nan")}}}, "classes.1.f1"),
+    ({"classes": {"1": {"f1": -3}}}, "classes.1.f1"),
+    ({"classes": {"1": {"f1": 0.5}}, "search": {"recall": 1.5, "fp_rate": 0.1}}, "search.recall"),
+    ({"classes": {"1": {"f1": 0.5}}, "search": {"recall": 0.5, "fp_rate": 0.1, "sigma": -1}}, "search.sigma"),
+    ([], "expected an object"),
+])
+def test_bad_calibration_values_are_one_line_errors(tiny_scene, tmp_path, content, field):
+    f = tmp_path / "bad.json"
+    f.write_text(json.dumps(content).replace("NaN", "NaN"))
+    with pytest.raises(DatasetError, match=field.replace(".", r"\.")):
+        make_pd(tiny_scene, calibration=f)
+
+
+def test_binary_calibration_file(tiny_scene, tmp_path):
+    f = tmp_path / "bin.json"
+    f.write_bytes(bytes(range(256)))
+    with pytest.raises(DatasetError, match="not a text"):
+        make_pd(tiny_scene, calibration=f)
+
+
+def test_old_calibration_without_search_statistics(tiny_scene, tmp_path):
+    f = tmp_path / "old.json"
+    f.write_text(json.dumps({"classes": {"1": {"f1": 0.42}}, "mean": {"f1": 0.6}}))
+    with pytest.raises(DatasetError, match="re-run"):
+        make_pd(tiny_scene, calibration=f)

@@ -236,3 +236,34 @@ def test_shipped_checkpoint_finds_targets_in_a_held_out_scene():
             found += bool(best) and iou_matrix(np.array([d.box for d in best]), gt).max() >= 0.5
             tried += 1
     assert tried >= 20 and found / tried >= 0.5, (found, tried)
+
+
+def test_detection_cache_is_bit_identical_and_shared(tmp_path, monkeypatch):
+    monkeypatch.setenv("AVSKIT_CACHE", str(tmp_path / "cache"))
+    s = tiny_scene(seed=0, width=160, height=90)
+    torch.manual_seed(0)
+    p = save_checkpoint(TDID(dict(TINY, image_width=160)), tmp_path / "ck.pt")
+    opts = {"checkpoint": str(p), "min_score": "0"}
+    t = s.targets[1]
+    plain = get_registry().create("detector", "tdid", dict(opts, cache="false"))
+    first = get_registry().create("detector", "tdid", opts)
+    second = get_registry().create("detector", "tdid", opts)  # another process would see the same file
+    for det in (plain, first, second):
+        det.reset(s, t, np.random.default_rng(0))
+    want = [plain.detect(s, pose, t) for pose in range(4)]
+    assert [first.detect(s, pose, t) for pose in range(4)] == want
+    assert first._cache.misses == 4 and first._cache.hits == 0
+    assert [second.detect(s, pose, t) for pose in range(4)] == want
+    assert second._cache.hits == 4
+    assert any(want)  # min_score 0: boxes to compare
+    # another checkpoint or setting is another cache file, never a stale hit
+    other = get_registry().create("detector", "tdid", dict(opts, nms_iou="0.5"))
+    other.reset(s, t, np.random.default_rng(0))
+    other.detect(s, 0, t)
+    assert other._cache.misses == 1
+    # a damaged cache file is moved aside and rebuilt
+    for f in (tmp_path / "cache" / "detections" / "tdid").glob("*.sqlite"):
+        f.write_bytes(b"garbage" * 100)
+    again = get_registry().create("detector", "tdid", opts)
+    again.reset(s, t, np.random.default_rng(0))
+    assert [again.detect(s, pose, t) for pose in range(4)] == want

@@ -15,6 +15,13 @@ class GTDetector(Detector):
     summary = "ground-truth boxes of the target, score 1 (no detector errors)"
     default_f1 = 1.0
 
+    def default_calibration(self):
+        """Shipped calibration (non-benchmark scenes): no false positives, recall < 1 only
+        where the 2D visibility L and the image disagree."""
+        from .sim import CALIBRATION_DIR
+
+        return str(CALIBRATION_DIR / "gt.json")
+
     def detect(self, scene, pose, target):
         point = (float(target.position[0]), float(target.position[1]))
         return [Detection(box=tuple(float(v) for v in b[:4]), score=1.0, instance_id=target.instance_id,

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -78,6 +79,10 @@ def box_iou(a, b) -> float:
     inter = ix * iy
     ua = (a[2] - a[0] + 1) * (a[3] - a[1] + 1) + (b[2] - b[0] + 1) * (b[3] - b[1] + 1) - inter
     return float(inter / ua) if ua > 0 else 0.0
+
+
+#: calibration files of the built-in detectors, measured on non-benchmark scenes
+CALIBRATION_DIR = Path(__file__).resolve().parent / "calibration"
 
 
 class SimDetector(Detector):
@@ -134,6 +139,15 @@ class SimDetector(Detector):
         self.default_f1 = _f1(o.precision, o.recall)
         self._base = int(o.seed)
         self._cache: dict = {}
+
+    def default_calibration(self):
+        """The shipped calibration (non-benchmark scenes) when the error model is the default
+        one (any ``seed``); for other settings run ``avskit detectors calibrate``."""
+        from dataclasses import replace
+
+        if replace(self.options, seed=0) == type(self.options)():
+            return str(CALIBRATION_DIR / "sim.json")
+        return None
 
     def class_params(self, instance_id: int) -> tuple[float, float]:
         """(precision, recall) configured for one class."""

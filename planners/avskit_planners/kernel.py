@@ -92,12 +92,13 @@ def reset_root(node_n, node_head, node_cnt, ch_n, ch_q, ch_child, meta):
 
 @njit(cache=True, nogil=True)
 def simulate(succ, acts, nlegal, roll, roll_uniform, seen, rewards, ucb_tab, discount, ucb_c,
-             max_depth, expand_count, track_visits, particles, root_pose, visited_bits, rng_state, n_sims,
-             node_n, node_head, node_cnt, ch_n, ch_q, ch_child, part_val, part_next, meta):
+             max_depth, expand_count, track_visits, random_untried, particles, root_pose, visited_bits,
+             rng_state, n_sims, node_n, node_head, node_cnt, ch_n, ch_q, ch_child, part_val, part_next, meta):
     """Run up to ``n_sims`` POMCP simulations from the root (node 0) at ``root_pose``.
 
     One simulation: sample a root particle j; descend with UCB1 over the legal actions
-    (an untried action first, lowest index); step the pose, reward by
+    (an untried action first: the lowest index, or with ``random_untried`` one drawn
+    uniformly among the untried, as the authors' planner breaks ties); step the pose, reward by
     ``rewards[2·found + revisit]``; o = 1 (j in view) is terminal; the o = 0 child of a
     (node, action) is created on its ``expand_count``-th visit, else a uniform random
     rollout continues to ``max_depth`` steps in all; back up discounted returns. Every
@@ -158,15 +159,30 @@ def simulate(succ, acts, nlegal, roll, roll_uniform, seen, rewards, ucb_tab, dis
             nl = nlegal[p]
             if depth >= max_depth or nl == 0:
                 break
-            # UCB1 over the legal actions; untried first
+            # UCB1 over the legal actions; an untried one first (lowest index, or
+            # uniformly at random among the untried with ``random_untried``)
             a = -1
+            if random_untried:
+                n_untried = 0
+                for i in range(nl):
+                    if ch_n[node, acts[p, i]] == 0:
+                        n_untried += 1
+                if n_untried > 0:
+                    s, z = _splitmix(s)
+                    r = _below(z & _LOW32, n_untried)
+                    for i in range(nl):
+                        if ch_n[node, acts[p, i]] == 0:
+                            if r == 0:
+                                a = i
+                                break
+                            r -= 1
             nn = node_n[node]
             if nn < n_tab:
                 explore = ucb_c * sqrt_log[nn]
             else:
                 explore = ucb_c * np.sqrt(np.log(nn))
             best = -np.inf
-            for i in range(nl):
+            for i in range(nl if a < 0 else 0):
                 b = acts[p, i]
                 nb = ch_n[node, b]
                 if nb == 0:

@@ -7,9 +7,20 @@ otherwise the step costs ``move_cost`` (or the revisit penalty when the new pose
 already visited). The search itself is the numba kernel in :mod:`.kernel`, imported
 lazily so that listing plugins or ``avskit --help`` does not import numba.
 
-Defaults follow the authors' released C++ planner (DESIGN §4). One documented deviation:
-``revisit_in_simulation=True`` counts poses entered earlier in the same simulation as
-visited (the authors remember only the real trajectory; set it to False for theirs).
+The constants follow the authors' released C++ planner (DESIGN §4). Every way in which
+the **default** differs from the authors' planner, each an option:
+
+* ``revisit_in_simulation=True``: poses entered earlier in the same simulation count as
+  visited (the authors remember only the real trajectory: ``False``);
+* ``reuse_tree=True``: after a real step the (a, o) subtree becomes the new root and its
+  statistics are kept (the authors build a fresh tree for every decision: ``False``);
+* ``untried_order="index"``: a node's untried actions are taken in action-index order, so
+  every new node tries ``forward`` first (the authors draw one at random: ``"random"``);
+* ties in the final argmax of mean Q go to the lowest action index (the authors' order of
+  evaluation is not documented; this is a determinism choice).
+
+Root particles come from the belief updater (``standard``/``explore``), not from this
+planner; the ``standard`` belief's recovery from particle deprivation is an option there.
 """
 from __future__ import annotations
 
@@ -57,8 +68,11 @@ class POMCPOptions:
     #: count poses entered earlier in the same simulation as visited (our choice; False:
     #: only the real trajectory, like the authors)
     revisit_in_simulation: bool = True
-    #: keep the (a, o) subtree after a real step
+    #: keep the (a, o) subtree after a real step (authors: False, a fresh tree per decision)
     reuse_tree: bool = True
+    #: order in which a node's untried actions are taken: "index" (forward first) or
+    #: "random" (uniform among the untried, like the authors' planner)
+    untried_order: str = "index"
     #: preallocated tree capacity in nodes; the arrays double when a search needs more
     max_nodes: int = 1 << 16
 
@@ -75,6 +89,8 @@ class POMCPOptions:
             raise OptionError(f"pomcp: ucb_c must be ≥ 0, got {self.ucb_c}")
         if self.expand_count < 1:
             raise OptionError(f"pomcp: expand_count must be ≥ 1, got {self.expand_count}")
+        if self.untried_order not in ("index", "random"):
+            raise OptionError(f"pomcp: untried_order must be index or random, got {self.untried_order!r}")
         if self.max_nodes < 2:
             raise OptionError(f"pomcp: max_nodes must be ≥ 2, got {self.max_nodes}")
 
@@ -233,7 +249,7 @@ class POMCPPlanner(Planner):
             done = simulate(m.succ, m.acts, m.nlegal, m.roll, m.roll_uniform, m.seen,
                             self._rewards, self._ucb_tab, float(o.discount), float(o.ucb_c),
                             int(o.max_depth), int(o.expand_count), bool(o.revisit_in_simulation),
-                            particles, pose, bits, state, left, *tree.arrays)
+                            o.untried_order == "random", particles, pose, bits, state, left, *tree.arrays)
             left -= done
             if left > 0:
                 tree.grow()

@@ -2,9 +2,17 @@
 
 After the real (a, o) the new root's particles are those POMCP stored in the (a, o)
 node during simulations; the set is topped up to ``n_particles_step`` by reinvigoration
-(resampling from the previous belief, keeping only particles consistent with o). When
-nothing consistent is left, the belief is reinitialised uniformly over the locations
-consistent with every observation so far.
+(resampling from the previous belief, keeping only particles consistent with o).
+
+When nothing consistent is left (particle deprivation) the belief must be rebuilt; the
+authors' POMP has no recovery of its own, so this is an option:
+
+* ``recovery="history"`` (default, ours): uniformly over the locations consistent with
+  every observation so far — what was already seen stays excluded;
+* ``recovery="initial"`` (the paper's POMP): back to the initial belief, uniform over all
+  k locations — what the robot saw is forgotten, which is the failure the exploration
+  belief (BE) was designed to fix. With ``history`` the standard belief already keeps
+  most of what BE adds, which narrows the POMP vs POMP-BE gap (docs/reproduction.md).
 """
 from __future__ import annotations
 
@@ -30,6 +38,15 @@ class StandardBelief(BeliefUpdater):
 
         n_particles: int = 1024
         n_particles_step: int = 512
+        #: after particle deprivation: "history" (consistent with every observation so
+        #: far) or "initial" (uniform over all locations, the paper's POMP)
+        recovery: str = "history"
+
+        def __post_init__(self) -> None:
+            from avskit.errors import OptionError
+
+            if self.recovery not in ("history", "initial"):
+                raise OptionError(f"standard: recovery must be history or initial, got {self.recovery!r}")
 
     def reset(self, scene, first, rng):
         self.k = scene.k
@@ -59,8 +76,12 @@ class StandardBelief(BeliefUpdater):
         return self.particles
 
     def _reinit_support(self, history, last_mask) -> np.ndarray:
-        """Locations consistent with all observations; falls back to the last one, then all."""
+        """Locations consistent with all observations; falls back to the last one, then all.
+
+        With ``recovery="initial"``: every location (the initial belief)."""
         mask = np.ones(self.k, dtype=bool)
+        if self.options.recovery == "initial":
+            return np.flatnonzero(mask)
         for obs in history:
             mask &= consistent_mask(obs)
         for m in (mask, last_mask, np.ones(self.k, dtype=bool)):

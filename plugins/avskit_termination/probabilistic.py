@@ -1,34 +1,63 @@
 """``prob``: probabilistic detection PD (paper §3.3.2, Eqs. 1–2; DESIGN §4).
 
-Per real step a vector D over the k candidate locations is built from the current
-observation only:
+PD keeps a distribution R over the k candidate locations, multiplies it at every real
+step by a likelihood vector D of the current observation only, and ends exploration
+when a location in view is probable enough (Eq. 1: ``p_j ← p_j d_j / Σ p d``).
 
-* target detected: ``d_j ∝ N(x_j; μ, σ²I)`` for j in the FOV, μ the detection's map
-  point, with a floor ``ε`` (also outside the FOV);
-* not detected: ``d_j = 1 − F1`` in the FOV (floored at ``ε``) and ``d_j = 1`` outside.
+The likelihood model (``model``)
+--------------------------------
+``derived`` (default) comes from what a calibration measures for the target's class
+(:func:`avskit.calibration.search_stats`, written by ``avskit detectors calibrate``):
 
-  The paper (and DESIGN.md) put ``F1`` outside the FOV. Only the ratio of the two values
-  matters once D is normalised, and ``(1 − F1) / F1`` exceeds 1 when F1 < 0.5: with a
-  real detector (the shipped TDID's F1 is 0.31) each view *without* a detection made the
-  locations in view more likely than the rest, until PD exited on them with nothing
-  detected (POMP-PD SR 0.19 against POMP's 0.53 with ``tdid``; 68 % localisation
-  errors). ``1 − F1`` against 1 is the likelihood of a miss (F1 standing for the
-  recall) when the target is in view against when it is not: always ≤ 1, so a miss
-  always moves belief out of the view, by as much as the detector deserves. With perfect
-  detections (F1 = 1) both forms give the same D.
+* ``r`` — recall: P(o = 1 with a true box | target in view). r may depend on the
+  distance from the pose to the location (``recall_by_distance``: the pooled profile
+  scaled to the class's recall), so ``r_j`` below;
+* ``f`` — false-positive rate: P(o = 1 | target not in view), per frame;
+* ``σ`` — spread (m) of a true positive's map point around the target.
 
-D is normalised and the history vector R is updated ``p_j ← p_j d_j / Σ p d`` (Eq. 1).
-Exploration ends when a location j in the FOV has ``p_j ≥ τ = c / k`` (Eq. 2; the paper
-writes c/n with n the number of locations). The authors' planner has no floor, so a
-single zero is permanent and an all-zero product never recovers; ``ε`` prevents that.
-``ε`` is also how much a single detection is trusted: the likelihood ratio between the
-detection's neighbourhood and anywhere else is at most 1/ε. The defaults (σ = 0.3 m,
-ε = 0.3) were chosen on the synthetic benchmark with the ``sim`` detector: ε = 0.05 lets
-one false positive end the search (SR 0.68 for POMP-PD on syn_easy_1 + syn_medium_2),
-ε = 0.3 needs about two consistent detections (SR 0.81), at a few extra moves with
-perfect detections.
-F1 is the detector's per-class F1 from a calibration file (``avskit detectors
-calibrate``), else the detector's own ``default_f1``, else :data:`DEFAULT_F1`.
+Let F be the candidate locations in view (row ``L[pose]``), |F| their number, and let a
+false positive land uniformly on F. For the hypothesis "target at j":
+
+* **no detection**: P(o = 0 | j ∈ F) = (1 − r_j)(1 − f) and P(o = 0 | j ∉ F) = 1 − f,
+  so after normalising ``d_j = 1 − r_j`` in view and ``1`` elsewhere: a miss multiplies
+  the in-view mass by exactly 1 − r (for every r, so a miss never makes the view *more*
+  likely);
+* **detection at location m**: P(m | j ∈ F) = r_j K(m, j) + (1 − r_j) f/|F| and
+  P(m | j ∉ F) = f/|F|, with K(m, ·) the Gaussian kernel exp(−|x_m − x_j|²/2σ²)
+  normalised over F (the probability that a true detection of a target at j lands on
+  m). The "floor" of D is the false-positive term f/|F|: it follows from the
+  calibration, and is 0 for a detector without false positives (``gt``), for which one
+  detection settles the location.
+
+Repeated false positives (``repeats``). A learned detector's false positives are not
+independent across views: TDID fires again and again on the same look-alike object. The
+calibration measures ρ = P(a false positive again within 0.5 m of m | one fired at m and
+m is in view) (``fp_repeat.repeat``; an independent detector gives the rate of a random
+place). ``repeats="sticky"`` uses it: at a location where a detection landed before, a
+new detection's false-positive likelihood is ρ instead of f/|F| (the look-alike is
+expected to fire again), so a repeat counts as evidence only by (r_j K + (1 − r_j)ρ)/ρ,
+not by r K/(f/|F|). ``repeats="independent"`` is the plain product of per-view
+likelihoods. What was measured and chosen is in ``docs/reproduction.md``.
+
+The exit rule. With a calibrated D, R is a real posterior, and the paper's threshold
+τ = c/k (c = 10: ten times the uniform prior) is reached by one detection of almost any
+detector, which is POMP's first-detection exit again. ``derived`` therefore exits when a
+location in view has posterior mass ≥ ``confidence`` within ``merge_radius`` of it (the
+Gaussian spreads one object's mass over neighbouring cells). ``confidence`` was chosen
+on non-benchmark scenes (docs/reproduction.md). ``exit="tau"`` keeps the paper's c/k.
+
+``paper`` is the paper's literal rule as printed: detected → ``d_j = 0`` outside the FOV
+and N(x_j; μ, σ²I) inside; not detected → ``d_j = F1`` inside the FOV and ``1 − F1``
+outside (so for F1 > 0.5 a miss makes the view *more* likely, and with F1 = 1 it rules
+out everything outside the view; DESIGN §4); exit at τ = c/k. ``floor`` is avskit 0.1's
+rule: ``d_j = max(N, ε)`` (floor ε also outside) when detected, ``max(1 − F1, ε)`` in
+view and 1 outside when not; exit at τ = c/k. Both read F1 from the calibration (or the
+detector's ``default_f1``). An all-zero product (possible with ``paper``, or with a
+detector without false positives) restarts R from the current D.
+
+Calibration: ``calibration=FILE``, else the file the detector ships for its current
+options (``Detector.default_calibration``), else :data:`GENERIC_MODEL` (recorded in the
+results as the source).
 """
 from __future__ import annotations
 
@@ -36,73 +65,232 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from avskit.calibration import DEFAULT_F1, load_f1_table
+from avskit.calibration import DEFAULT_F1, REPEAT_RADIUS, DetectionModel, load_calibration
+from avskit.errors import OptionError
 from avskit.interfaces import Exit, Observation, TerminationRule
+
+MODELS = ("derived", "paper", "floor")
+#: used when the detector has no calibration and none is given (a weak, honest default)
+GENERIC_MODEL = DetectionModel(recall=0.5, fp_rate=0.05, sigma=0.3, source="avskit generic default")
 
 
 class ProbTermination(TerminationRule):
     name = "prob"
-    summary = "probabilistic detection: accumulate D into R, stop when p_j >= c/k in view (PD)"
+    summary = "probabilistic detection: Bayes over locations from a calibrated detector model (PD)"
 
     @dataclass(frozen=True)
     class Options:
-        """``c``: threshold constant (authors: 10); ``sigma``: std of the detection Gaussian (m);
-        ``epsilon``: floor of D; ``calibration``: calibration JSON with per-class F1;
-        ``f1``: force one F1 for every class."""
+        """Options of ``prob`` (module docstring)."""
 
-        c: float = 10.0
-        sigma: float = 0.3
-        epsilon: float = 0.3
+        #: likelihood model: derived (from calibration), paper (literal F1 rule), floor (avskit 0.1)
+        model: str = "derived"
+        #: calibration JSON (``avskit detectors calibrate``); default: the detector's own
         calibration: str | None = None
+        #: derived: posterior mass near a location in view that ends exploration
+        confidence: float = 0.9
+        #: derived: radius (m) within which posterior mass counts for one location
+        merge_radius: float = 0.5
+        #: derived: repeated false positives: sticky (measured ρ) or independent
+        repeats: str = "sticky"
+        #: exit rule: posterior (``confidence``; derived's default) or tau (paper's c/k)
+        exit: str = ""
+        #: paper/floor (and exit=tau): threshold constant c of τ = c/k (authors: 10)
+        c: float = 10.0
+        #: std (m) of the detection Gaussian; derived: default from the calibration
+        sigma: float | None = None
+        #: floor model only: floor ε of D
+        epsilon: float = 0.3
+        #: override the calibrated recall r for every class
+        recall: float | None = None
+        #: override the calibrated false-positive rate f per frame for every class
+        fp_rate: float | None = None
+        #: paper/floor: force one F1 for every class
         f1: float | None = None
 
+        def __post_init__(self) -> None:
+            if self.model not in MODELS:
+                raise OptionError(f"prob: model must be one of {', '.join(MODELS)}, got {self.model!r}")
+            if self.repeats not in ("sticky", "independent"):
+                raise OptionError(f"prob: repeats must be sticky or independent, got {self.repeats!r}")
+            if self.exit not in ("", "posterior", "tau"):
+                raise OptionError(f"prob: exit must be posterior or tau, got {self.exit!r}")
+            if self.exit == "posterior" and self.model != "derived":
+                raise OptionError("prob: exit=posterior needs model=derived (the other models' R is not a posterior)")
+            if not 0.0 < self.confidence <= 1.0:
+                raise OptionError(f"prob: confidence must be in (0, 1], got {self.confidence}")
+            for name in ("recall", "fp_rate", "f1"):
+                v = getattr(self, name)
+                if v is not None and not 0.0 <= v <= 1.0:
+                    raise OptionError(f"prob: {name} must be in [0, 1], got {v}")
+            if self.sigma is not None and not self.sigma > 0:
+                raise OptionError(f"prob: sigma must be > 0, got {self.sigma}")
+            if self.merge_radius < 0:
+                raise OptionError(f"prob: merge_radius must be ≥ 0, got {self.merge_radius}")
+
+    # -- set-up ------------------------------------------------------------------------
     def reset(self, scene, target, detector):
         o = self.options
         self.locations = scene.locations
+        self.poses = scene.poses
         self.k = scene.k
         self.R = np.full(self.k, 1.0 / self.k)
-        self.tau = o.c / self.k
-        if o.f1 is not None:
-            self.f1, self.f1_source = float(o.f1), "option f1"
-        elif o.calibration:
-            table = load_f1_table(o.calibration)
-            self.f1, self.f1_source = table.f1(target.instance_id), table.source
-        elif detector.default_f1 is not None:
-            self.f1, self.f1_source = float(detector.default_f1), f"detector {detector.name} default"
-        else:
-            self.f1, self.f1_source = DEFAULT_F1, "avskit default"
         self.D = np.full(self.k, 1.0 / self.k)
+        self.tau = o.c / self.k
+        self.exit_rule = o.exit or ("posterior" if o.model == "derived" else "tau")
+        path = o.calibration or _detector_calibration(detector)
+        calib = load_calibration(path) if path else None
+        if o.model == "derived":
+            self.dm = self._derived_model(calib, target, detector)
+            self.sigma = o.sigma if o.sigma is not None else self.dm.sigma
+            self.fired = np.zeros(self.k, dtype=bool)  # locations where a detection landed
+            self._d2 = _sq_dists(self.locations)
+            self.near = self._d2 <= o.merge_radius ** 2
+            self.repeat_near = self._d2 <= REPEAT_RADIUS ** 2
+        else:
+            self.sigma = o.sigma if o.sigma is not None else 0.3
+            self._d2 = None
+            if o.f1 is not None:
+                self.f1, self.f1_source = float(o.f1), "option f1"
+            elif calib is not None:
+                self.f1, self.f1_source = calib.f1_table.f1(target.instance_id), calib.path
+            elif detector.default_f1 is not None:
+                self.f1, self.f1_source = float(detector.default_f1), f"detector {detector.name} default"
+            else:
+                self.f1, self.f1_source = DEFAULT_F1, "avskit default"
 
+    def _derived_model(self, calib, target, detector) -> DetectionModel:
+        o = self.options
+        if calib is not None:
+            dm = calib.model(target.instance_id)
+        else:
+            dm = GENERIC_MODEL
+        if o.recall is not None or o.fp_rate is not None:
+            dm = DetectionModel(recall=dm.recall if o.recall is None else o.recall,
+                                fp_rate=dm.fp_rate if o.fp_rate is None else o.fp_rate, sigma=dm.sigma,
+                                source=dm.source + " + options", recall_by_distance=() if o.recall is not None
+                                else dm.recall_by_distance, repeat=dm.repeat, pooled_recall=dm.pooled_recall)
+        return dm
+
+    # -- the likelihood ----------------------------------------------------------------
     def observation_vector(self, obs: Observation) -> np.ndarray:
-        """D for one observation (normalised to sum 1)."""
+        """D for one observation (normalised to sum 1; a zero vector is returned as is)."""
+        if self.options.model == "derived":
+            d = self._derived_likelihood(obs)
+        elif self.options.model == "paper":
+            d = self._paper_likelihood(obs)
+        else:
+            d = self._floor_likelihood(obs)
+        total = d.sum()
+        return d / total if total > 0 else d
+
+    def recall_in_view(self, obs: Observation) -> np.ndarray:
+        """r_j for every location (distance from the current pose to j)."""
+        dist = np.hypot(*(self.locations - self.poses[obs.pose, :2]).T)
+        return self.dm.recall_at(dist)
+
+    def _kernel(self, m: int, fov: np.ndarray) -> np.ndarray:
+        """K(m, j) for every j: P(a true detection of a target at j lands on m), 0 off F."""
+        sigma = max(float(self.sigma), 1e-6)
+        fov_idx = np.flatnonzero(fov)
+        g = np.exp(-0.5 * self._d2[np.ix_(fov_idx, fov_idx)] / sigma ** 2)  # g[m', j]
+        z = g.sum(axis=0)  # Σ over landing places m' in F, for each j in F
+        col = np.flatnonzero(fov_idx == m)
+        out = np.zeros(self.k)
+        if col.size:
+            out[fov_idx] = g[col[0]] / z
+        return out
+
+    def _derived_likelihood(self, obs: Observation) -> np.ndarray:
+        fov = obs.fov
+        r = self.recall_in_view(obs)
+        if not obs.detected:
+            return np.where(fov, 1.0 - r, 1.0)
+        m = int(obs.detections[0].location)
+        n_fov = max(int(fov.sum()), 1)
+        fp = self.dm.fp_rate / n_fov
+        if self.options.repeats == "sticky" and self.dm.repeat is not None and self.fired[self.repeat_near[m]].any():
+            fp = max(fp, float(self.dm.repeat))
+        return np.where(fov, r * self._kernel(m, fov) + (1.0 - r) * fp, fp)
+
+    def _paper_likelihood(self, obs: Observation) -> np.ndarray:
+        fov = obs.fov
+        if obs.detected:
+            mu = np.asarray(obs.detections[0].point, dtype=float)
+            g = np.exp(-0.5 * np.sum((self.locations - mu) ** 2, axis=1) / self.sigma ** 2)
+            return np.where(fov, g, 0.0)
+        return np.where(fov, self.f1, 1.0 - self.f1)
+
+    def _floor_likelihood(self, obs: Observation) -> np.ndarray:
         eps = self.options.epsilon
         fov = obs.fov
         if obs.detected:
             mu = np.asarray(obs.detections[0].point, dtype=float)
-            d2 = np.sum((self.locations - mu) ** 2, axis=1)
-            g = np.exp(-0.5 * d2 / self.options.sigma ** 2)
-            d = np.where(fov, np.maximum(g, eps), eps)
-        else:
-            d = np.where(fov, max(1.0 - self.f1, eps), 1.0)
-        return d / d.sum()
+            g = np.exp(-0.5 * np.sum((self.locations - mu) ** 2, axis=1) / self.sigma ** 2)
+            return np.where(fov, np.maximum(g, eps), eps)
+        return np.where(fov, max(1.0 - self.f1, eps), 1.0)
 
+    # -- the step ----------------------------------------------------------------------
     def update(self, obs):
         self.D = self.observation_vector(obs)
         post = self.R * self.D
         total = post.sum()
-        self.R = post / total if total > 0 else np.full(self.k, 1.0 / self.k)
-        inview = np.flatnonzero(obs.fov & (self.R >= self.tau))
+        if total > 0:
+            self.R = post / total
+        elif self.D.sum() > 0:  # every hypothesis ruled out: start again from this view
+            self.R = self.D / self.D.sum()
+        else:
+            self.R = np.full(self.k, 1.0 / self.k)
+        if self.options.model == "derived" and obs.detected:
+            self.fired[int(obs.detections[0].location)] = True
+        return self._exit(obs)
+
+    def _exit(self, obs) -> Exit | None:
+        if self.exit_rule == "tau":
+            score = self.R
+            thr = self.tau
+        else:
+            score = self.near.astype(float) @ self.R  # mass within merge_radius of each j
+            thr = self.options.confidence
+        inview = np.flatnonzero(obs.fov & (score >= thr))
         if inview.size == 0:
             return None
         j = int(inview[np.argmax(self.R[inview])])
         return Exit(j, (float(self.locations[j, 0]), float(self.locations[j, 1])), "probability")
 
     def state(self):
-        return {"R": self.R, "D": self.D, "tau": self.tau}
+        return {"R": self.R, "D": self.D, "tau": self.tau if self.exit_rule == "tau" else self.options.confidence}
 
     def describe(self):
         d = super().describe()
-        f1 = getattr(self, "f1", None)
-        if f1 is not None:
-            d["f1"], d["f1_source"] = f1, self.f1_source
+        if getattr(self, "dm", None) is not None and self.options.model == "derived":
+            d["detection_model"] = {"recall": self.dm.recall, "fp_rate": self.dm.fp_rate, "sigma": self.sigma,
+                                    "repeat": self.dm.repeat, "source": self.dm.source}
+        elif getattr(self, "f1", None) is not None:
+            d["f1"], d["f1_source"] = self.f1, self.f1_source
         return d
+
+
+def _detector_calibration(detector) -> str | None:
+    """The calibration file the detector ships for its current options, if any."""
+    fn = getattr(detector, "default_calibration", None)
+    if fn is None:
+        return None
+    path = fn()
+    return str(path) if path else None
+
+
+_D2_MEMO: dict = {}
+
+
+def _sq_dists(xy: np.ndarray) -> np.ndarray:
+    """(k, k) squared distances between locations, memoised per locations array."""
+    key = id(xy)
+    hit = _D2_MEMO.get(key)
+    if hit is not None and hit[0] is xy:
+        return hit[1]
+    diff = xy[:, None, :] - xy[None, :, :]
+    d2 = np.einsum("ijk,ijk->ij", diff, diff)
+    if len(_D2_MEMO) > 16:
+        _D2_MEMO.clear()
+    _D2_MEMO[key] = (xy, d2)
+    return d2

@@ -72,6 +72,9 @@ class TDIDDetector(Detector):
         max_detections: int = 10
         #: torch intra-op threads (0 = torch's default)
         threads: int = 0
+        #: keep detections in the on-disk cache shared by all processes (tdid/cache.py);
+        #: results are bit-identical with and without it
+        cache: bool = True
 
     def __init__(self, options=None) -> None:
         super().__init__(options)
@@ -93,16 +96,51 @@ class TDIDDetector(Detector):
             self.model, self.meta = core.load_checkpoint(path, backbone=o.backbone if o.checkpoint else None)
         self._views = ViewCache(self.name, lambda views: core.views_tensor(views, self.model.config))
         self._core = core
+        self._cache = self._make_cache(torch) if o.cache else None
+
+    def _make_cache(self, torch):
+        import hashlib
+
+        from avskit.paths import cache_root
+
+        from .cache import CACHE_VERSION, DetectionCache, file_sha256
+
+        o = self.options
+        if o.checkpoint.lower() == "random":
+            weights = f"random-{o.backbone}"
+        else:
+            weights = file_sha256(Path(o.checkpoint) if o.checkpoint else DEFAULT_CHECKPOINT)
+        settings = [CACHE_VERSION, weights, self.model.config, o.min_score, o.nms_iou, o.max_detections,
+                    torch.__version__]
+        key = hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()).hexdigest()[:16]
+        return DetectionCache(cache_root() / "detections" / "tdid", key)
+
+    def default_calibration(self):
+        """The shipped checkpoint's calibration (held-out, non-benchmark scenes), for the
+        shipped checkpoint with the default post-processing; None for other weights."""
+        o = self.options
+        default = type(o)()
+        if (not o.checkpoint and (o.min_score, o.nms_iou, o.max_detections)
+                == (default.min_score, default.nms_iou, default.max_detections) and DEFAULT_CALIBRATION.exists()):
+            return str(DEFAULT_CALIBRATION)
+        return None
 
     def reset(self, scene, target, rng) -> None:
         self._views.get(scene, target)
 
     def detect(self, scene, pose, target):
-        views = self._views.get(scene, target)
-        bgr = scene.frames.bgr(int(pose))
-        boxes, scores = self._core.detect_boxes(self.model, bgr, views, min_score=self.options.min_score,
-                                                nms_iou=self.options.nms_iou,
-                                                max_detections=self.options.max_detections)
-        sx, sy = scene.camera.width / bgr.shape[1], scene.camera.height / bgr.shape[0]
+        hit = self._cache.get(scene, pose, target.instance_id) if self._cache is not None else None
+        if hit is not None:
+            boxes, scores, shape = hit
+        else:
+            views = self._views.get(scene, target)
+            bgr = scene.frames.bgr(int(pose))
+            shape = bgr.shape
+            boxes, scores = self._core.detect_boxes(self.model, bgr, views, min_score=self.options.min_score,
+                                                    nms_iou=self.options.nms_iou,
+                                                    max_detections=self.options.max_detections)
+            if self._cache is not None:
+                self._cache.put(scene, pose, target.instance_id, boxes, scores, shape[:2])
+        sx, sy = scene.camera.width / shape[1], scene.camera.height / shape[0]
         return [Detection((float(b[0] * sx), float(b[1] * sy), float(b[2] * sx), float(b[3] * sy)), float(s),
                           target.instance_id) for b, s in zip(boxes, scores)]

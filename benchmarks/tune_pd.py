@@ -1,0 +1,75 @@
+"""Choose PD's settings on scenes that are NOT benchmark scenes (scientific hygiene).
+
+    python benchmarks/tune_pd.py --detector tdid --methods pomp,pomp-pd \\
+        --grid termination.confidence=0.5,0.7,0.9 --grid termination.repeats=sticky,independent
+
+Runs ``avskit eval``'s protocol (every target × its AVDB starts, or ``--max-episodes``
+per scene) on the tuning scenes (default ``easy-14,medium-24,hard-34``: generated, not
+among the 8 benchmark scenes, not TDID's training scenes ``easy-11/12, medium-21/22,
+hard-31``, not its calibration scenes ``easy-13, medium-23, hard-33``) for every
+combination of the ``--grid`` values, and prints SR / APL / SPL and the error types per
+method and setting. Methods without the option (``pomp`` has no ``prob`` termination)
+run once per setting with identical results; they are the reference row.
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import shutil
+import sys
+import tempfile
+import time
+
+TUNING_SCENES = "easy-14,medium-24,hard-34"
+
+
+def main(argv: list[str] | None = None) -> int:
+    from avskit.evaluation import EvalConfig, run_eval
+    from avskit.metrics import summarise
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenes", default=TUNING_SCENES)
+    ap.add_argument("--methods", default="pomp,pomp-pd,pomp-be-pd")
+    ap.add_argument("--detector", default="sim")
+    ap.add_argument("--grid", action="append", default=[], help="SLOT.NAME=V1,V2,... (repeatable)")
+    ap.add_argument("--max-episodes", type=int, default=None)
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+
+    axes = []
+    for g in args.grid:
+        key, _, values = g.partition("=")
+        axes.append([(key, v) for v in values.split(",")])
+    scenes = [s for s in args.scenes.split(",") if s]
+    methods = [m for m in args.methods.split(",") if m]
+    print(f"detector {args.detector}, scenes {','.join(scenes)}")
+    print(f"{'setting':<48} {'method':<12} {'N':>5} {'SR':>6} {'APL':>6} {'SPL':>6} {'loc%':>6} {'dock%':>6} {'oth%':>6}")
+    for combo in itertools.product(*axes) if axes else [()]:
+        opts: dict[str, dict[str, str]] = {}
+        for key, v in combo:
+            slot, _, name = key.partition(".")
+            opts.setdefault(slot, {})[name] = v
+        cfg = EvalConfig(scenes=scenes, methods=methods, detector=args.detector, component_options=opts,
+                         seed=args.seed, max_episodes=args.max_episodes)
+        out = tempfile.mkdtemp(prefix="avskit-tune-")
+        t0 = time.perf_counter()
+        try:
+            res = run_eval(cfg, out, workers=args.workers, overwrite=True, progress=False)
+        finally:
+            shutil.rmtree(out, ignore_errors=True)
+        label = " ".join(f"{k}={v}" for k, v in combo) or "(defaults)"
+        for m in methods:
+            recs = [r for r in res.records if r["method"] == m]
+            s = summarise(recs) if recs else None
+            n = len(recs)
+            err = {e: sum(r["error_type"] == e for r in recs) / max(n, 1) * 100
+                   for e in ("localisation", "docking", "other")}
+            print(f"{label:<48} {m:<12} {n:5d} {s.sr:6.3f} {s.apl:6.1f} {s.spl:6.3f} "
+                  f"{err['localisation']:6.1f} {err['docking']:6.1f} {err['other']:6.1f}", flush=True)
+        print(f"  ({time.perf_counter() - t0:.0f}s)", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
