@@ -71,3 +71,17 @@ def test_standard_reinitialises_consistently_with_history(tiny_scene):
     p = sb.update(BeliefStep(0, o, (first, o), None), rng)
     support = tiny_scene.L[pose] & ~tiny_scene.L[0]
     assert support[p].all() and len(p) == 512
+
+
+def test_standard_recovery_initial_forgets_what_was_seen(tiny_scene):
+    rng = np.random.default_rng(3)
+    sb = get_registry().create("belief", "standard", {"recovery": "initial"})
+    first = obs(tiny_scene, 0)
+    sb.reset(tiny_scene, first, rng)
+    pose = int(np.flatnonzero(tiny_scene.L[:, 3] & ~tiny_scene.L[:, 0])[0])
+    sb.particles = np.full(10, int(np.flatnonzero(~tiny_scene.L[pose] & ~tiny_scene.L[0])[0]), np.int32)
+    o = obs(tiny_scene, pose, detected=True)
+    p = sb.update(BeliefStep(0, o, (first, o), None), rng)
+    # the paper's POMP: back to the uniform initial belief over all k locations
+    assert len(p) == 512 and len(np.unique(p)) > tiny_scene.L[pose].sum()
+    assert tiny_scene.L[0][p].any()  # includes locations already observed empty

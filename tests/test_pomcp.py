@@ -323,3 +323,21 @@ def test_importing_the_plugin_does_not_import_numba():
     code = ("import sys, avskit_planners.plugin, avskit_planners.pomcp, avskit_planners.random_walk;"
             "sys.exit('numba' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def test_untried_actions_in_index_order_or_at_random():
+    # with one simulation the root's only tried action is the first untried one
+    scene, particles, start = grid_problem()
+    visited = np.zeros(scene.n, bool)
+    legal = legal_actions(scene.next_pose, start)
+    firsts = set()
+    for seed in range(12):
+        planner, _ = run_plan(scene, particles, start, visited, seed, n_sims=1, max_depth=3)
+        tried = np.flatnonzero(planner.tree.ch_n[0] > 0)
+        assert tried.tolist() == [int(legal[0])]  # default: lowest index (forward) first
+        planner, _ = run_plan(scene, particles, start, visited, seed, n_sims=1, max_depth=3,
+                              untried_order="random")
+        firsts.add(int(np.flatnonzero(planner.tree.ch_n[0] > 0)[0]))
+    assert firsts <= set(legal.tolist()) and len(firsts) > 1  # the authors' random tie-break
+    with pytest.raises(Exception, match="untried_order"):
+        POMCPOptions(untried_order="first")
