@@ -94,7 +94,9 @@ class TDIDDetector(Detector):
         else:
             path = Path(o.checkpoint) if o.checkpoint else DEFAULT_CHECKPOINT
             self.model, self.meta = core.load_checkpoint(path, backbone=o.backbone if o.checkpoint else None)
-        self._views = ViewCache(self.name, lambda views: core.views_tensor(views, self.model.config))
+        # the target embedding does not depend on the frame: once per (scene, target)
+        self._views = ViewCache(self.name, lambda views: core.target_embedding(
+            self.model, core.views_tensor(views, self.model.config)))
         self._core = core
         self._cache = self._make_cache(torch) if o.cache else None
 
@@ -133,10 +135,10 @@ class TDIDDetector(Detector):
         if hit is not None:
             boxes, scores, shape = hit
         else:
-            views = self._views.get(scene, target)
+            emb = self._views.get(scene, target)
             bgr = scene.frames.bgr(int(pose))
             shape = bgr.shape
-            boxes, scores = self._core.detect_boxes(self.model, bgr, views, min_score=self.options.min_score,
+            boxes, scores = self._core.detect_boxes(self.model, bgr, None, emb=emb, min_score=self.options.min_score,
                                                     nms_iou=self.options.nms_iou,
                                                     max_detections=self.options.max_detections)
             if self._cache is not None:

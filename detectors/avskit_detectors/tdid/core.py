@@ -58,13 +58,23 @@ def views_tensor(views: list[np.ndarray], cfg: dict) -> torch.Tensor:
 
 # --------------------------------------------------------------------------- inference
 @torch.no_grad()
-def detect_boxes(model: TDID, bgr: np.ndarray, views: torch.Tensor, *, min_score: float = 0.05,
-                 nms_iou: float = 0.3, max_detections: int = 20) -> tuple[np.ndarray, np.ndarray]:
-    """Boxes (n, 4) in ``bgr``'s pixels and target scores (n,), best first."""
+def target_embedding(model: TDID, views: torch.Tensor) -> torch.Tensor:
+    """(1, T, C) embedding of a (T, 3, s, s) views tensor; computed once per target."""
+    return model.embed_targets(views[None])
+
+
+@torch.no_grad()
+def detect_boxes(model: TDID, bgr: np.ndarray, views: torch.Tensor | None, *, min_score: float = 0.05,
+                 nms_iou: float = 0.3, max_detections: int = 20,
+                 emb: torch.Tensor | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Boxes (n, 4) in ``bgr``'s pixels and target scores (n,), best first.
+
+    ``emb`` (1, T, C): the target embedding from :func:`target_embedding` (the same for
+    every frame), else computed from ``views``."""
     cfg = model.config
     img, s = resize_frame(bgr, cfg["image_width"])
     x = normalise(img)[None]
-    cls, box = model(x, views[None])
+    cls, box = model(x, None if emb is not None else views[None], emb=emb)
     hf, wf = model._feat_shape
     anchors = model.anchors(hf, wf)
     prob = torch.softmax(cls[0], dim=1)[:, 1]

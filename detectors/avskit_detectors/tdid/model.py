@@ -126,10 +126,15 @@ class TDID(nn.Module):
         f = self.features(views.flatten(0, 1))
         return f.amax(dim=(2, 3)).view(b, t, -1)
 
-    def forward(self, image: torch.Tensor, views: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Logits (B, Hf·Wf·A, 2) and deltas (B, Hf·Wf·A, 4), anchors ordered (y, x, a)."""
+    def forward(self, image: torch.Tensor, views: torch.Tensor | None,
+                emb: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Logits (B, Hf·Wf·A, 2) and deltas (B, Hf·Wf·A, 4), anchors ordered (y, x, a).
+
+        ``emb``: the targets' embeddings (:meth:`embed_targets`) when already computed (they
+        do not depend on the image), else computed from ``views``."""
         fs = self.features(image)
-        emb = self.embed_targets(views)
+        if emb is None:
+            emb = self.embed_targets(views)
         t = emb.shape[1]
         corr = torch.cat([fs * emb[:, i, :, None, None] for i in range(t)], dim=1)
         diff = torch.cat([fs - emb[:, i, :, None, None] for i in range(t)], dim=1)
