@@ -15,6 +15,7 @@ import scipy.io
 from avskit.errors import DatasetError
 from avskit.scene import Cell
 from avskit_scenes.avd import AVDSource, CACHE_FILE, load_scene_folder
+from avskit_scenes.frames import full_to_image_boxes
 
 SCALE = 2  # world_pos × 2 = mm
 HEADINGS = (0, 90, 180, 270)  # degrees, counter-clockwise (avskit frame)
@@ -32,8 +33,12 @@ def pose_index(p: int, h: int) -> int:
     return p * 4 + h
 
 
-def make_scene(root: Path, *, y_up: bool = False, avdb: bool = True, with_r: tuple[int, ...] = (0, 1, 2, 5)) -> Path:
+def make_scene(root: Path, *, y_up: bool = False, avdb: bool = True, with_r: tuple[int, ...] = (0, 1, 2, 5),
+               size: tuple[int, int] = (1920, 1080)) -> Path:
     """A 2-position × 4-heading scene under ``root`` (``Home_001_1``); returns the scene folder.
+
+    Images are ``size`` (the real AVD's 1920×1080 by default) and, as in AVD, the boxes of
+    ``annotations.json`` are in their pixels (the boxes below are given at 1920×1080).
 
     Poses in the avskit frame are the same for both conventions: AVD (X, Z) = (x, y) when
     AVD's y points down, (x, −y) when it points up. Only the records in ``with_r`` carry R
@@ -44,9 +49,10 @@ def make_scene(root: Path, *, y_up: bool = False, avdb: bool = True, with_r: tup
     (sd / "high_res_depth").mkdir()
     (root / "instance_id_map.txt").write_text("background 0\ncoca_cola_glass_bottle 5\nred_cup 33\n")
     (sd / "present_instance_names.txt").write_text("coca_cola_glass_bottle\nred_cup\n")
-    depth = np.zeros((18, 32), np.uint16)
-    depth[9:] = 2000  # 2 m ahead, below the camera's horizon: support surfaces, no walls
-    rgb = np.full((18, 32, 3), 128, np.uint8)
+    W, H = size
+    depth = np.zeros((H, W), np.uint16)
+    depth[H // 2:] = 2000  # 2 m ahead, below the camera's horizon: support surfaces, no walls
+    rgb = np.full((H, W, 3), 128, np.uint8)
     names = [img_name(j) for j in range(1, 9)]
     for nm in names:
         cv2.imwrite(str(sd / "jpg_rgb" / nm), rgb)
@@ -95,6 +101,9 @@ def make_scene(root: Path, *, y_up: bool = False, avdb: bool = True, with_r: tup
     # target 5 straight ahead of position 1 heading 0 (big, central) and, smaller, of position 0
     ann[names[pose_index(1, 0)]]["bounding_boxes"] = [[860, 600, 1060, 900, 5, 1]]
     ann[names[pose_index(0, 0)]]["bounding_boxes"] = [[900, 650, 1000, 760, 5, 3], [100, 700, 140, 740, 33, 5]]
+    for rec in ann.values():
+        rec["bounding_boxes"] = full_to_image_boxes(np.array(rec["bounding_boxes"], np.int64).reshape(-1, 6),
+                                                    (1920, 1080), size).tolist()
     (sd / "annotations.json").write_text(json.dumps(ann))
 
     if avdb:
@@ -119,9 +128,12 @@ def _angle_diff(a, b):
     return np.abs((np.asarray(a) - np.asarray(b) + np.pi) % (2 * np.pi) - np.pi)
 
 
-@pytest.mark.parametrize("y_up", [False, True])
-def test_hand_written_scene(tmp_path, y_up):
-    sd = make_scene(tmp_path, y_up=y_up)
+@pytest.mark.parametrize("y_up,size", [(False, (1920, 1080)), (True, (1920, 1080)), (False, (32, 18))])
+def test_hand_written_scene(tmp_path, y_up, size):
+    """Real 1920×1080 images (boxes as annotated) and a small copy (boxes scaled from its pixels)."""
+    from avskit_scenes.frames import image_to_full_boxes
+
+    sd = make_scene(tmp_path, y_up=y_up, size=size)
     scene = load_scene_folder(sd, mount_height=MOUNT)
     assert scene.n == 8 and scene.image_names == [img_name(j) for j in range(1, 9)]
     exp = expected_poses()
@@ -139,12 +151,18 @@ def test_hand_written_scene(tmp_path, y_up):
     assert scene.extra_moves["left"][pose_index(1, 1)] == pose_index(0, 1)
     assert (scene.extra_moves["left"] >= 0).sum() == 1
 
-    assert scene.gt_boxes[pose_index(1, 0)].tolist() == [[860, 600, 1060, 900, 5, 1]]
+    full = np.array([[860, 600, 1060, 900, 5, 1]])
+    expect = image_to_full_boxes(full_to_image_boxes(full, (1920, 1080), size), size, (1920, 1080))
+    assert scene.gt_boxes[pose_index(1, 0)].tolist() == expect.tolist()
+    if size == (1920, 1080):
+        assert expect.tolist() == full.tolist()
+    else:  # the 32×18 box, scaled back: the same area to within one stored pixel (60 px)
+        assert np.abs(expect[:, :4] - full[:, :4]).max() < 60
     assert scene.gt_boxes[pose_index(0, 0)].shape == (2, 6) and scene.gt_boxes[2].shape == (0, 6)
     assert scene.camera.width == 1920 and scene.camera.mount_height == MOUNT
-    assert scene.frames.image_size == (32, 18)
-    assert scene.frames.box_scale == (32 / 1920, 18 / 1080)
-    assert scene.frames.bgr(0).shape == (18, 32, 3) and scene.frames.depth(0).dtype == np.uint16
+    assert scene.frames.image_size == size
+    assert scene.frames.box_scale == (size[0] / 1920, size[1] / 1080)
+    assert scene.frames.bgr(0).shape == (size[1], size[0], 3) and scene.frames.depth(0).dtype == np.uint16
 
     assert list(scene.targets) == [5]
     t = scene.targets[5]
@@ -204,7 +222,7 @@ def test_cache_reused_and_recomputed(tmp_path, monkeypatch):
     assert calls == [1, 1] and np.array_equal(s1.L, s3.L)
     # a changed depth image makes the cache stale
     d = cv2.imread(str(sd / "high_res_depth" / "000110000010103.png"), cv2.IMREAD_UNCHANGED)
-    d[9:] = 2500
+    d[d.shape[0] // 2:] = 2500
     cv2.imwrite(str(sd / "high_res_depth" / "000110000010103.png"), d)
     load_scene_folder(sd, mount_height=MOUNT)
     assert len(calls) == 3
@@ -322,7 +340,7 @@ def test_unknown_scene_and_empty_root(tmp_path):
 
 
 def test_cameras_txt_and_stored_size(tmp_path):
-    sd = make_scene(tmp_path)
+    sd = make_scene(tmp_path, size=(32, 18))
     (sd / "cameras.txt").write_text("# COLMAP\n1 PINHOLE 1920 1080 1000.0 1001.0 960.0 540.0\n")
     scene = load_scene_folder(sd, mount_height=MOUNT)
     assert (scene.camera.fx, scene.camera.fy, scene.camera.cx) == (1000.0, 1001.0, 960.0)

@@ -11,6 +11,8 @@ from typer.testing import CliRunner
 from avskit.cli import app
 
 runner = CliRunner()
+#: the folder `scenes generate` gives the first scene written into an empty root
+SCENE = "Home_920_1"
 
 
 @pytest.fixture(autouse=True)
@@ -43,7 +45,7 @@ def _err(r) -> str:
 
 
 def test_generate_writes_avd_folder(dataset):
-    sd = dataset / "easy-4"
+    sd = dataset / SCENE
     for rel in ("annotations.json", "image_structs.mat", "present_instance_names.txt", "cameras.txt",
                 "AVDB/destination_images.json", "AVDB/AOS_initial_positions.json", "jpg_rgb", "high_res_depth"):
         assert (sd / rel).exists(), rel
@@ -55,23 +57,23 @@ def test_generate_writes_avd_folder(dataset):
 def test_list(dataset):
     r = runner.invoke(app, ["scenes", "list", "--dataset-root", str(dataset)])
     assert r.exit_code == 0, r.output
-    for name in ("easy", "syn_easy_1", "syn_hard_3", "easy-4"):
+    for name in ("easy", "syn_easy_1", "syn_hard_3", SCENE):
         assert name in r.output
     r = runner.invoke(app, ["scenes", "list", "--dataset-root", str(dataset), "--json"])
     rows = json.loads(r.stdout)
     avd = [x for x in rows if x["source"] == "avd"]
-    assert [x["name"] for x in avd] == ["easy-4"] and avd[0]["difficulty"] == "easy" and avd[0]["n"] > 0
+    assert [x["name"] for x in avd] == [SCENE] and avd[0]["difficulty"] == "easy" and avd[0]["n"] > 0
 
 
 def test_show_map_and_frame(dataset, tmp_path):
     out = tmp_path / "map.png"
-    r = runner.invoke(app, ["scenes", "show", "easy-4", "--dataset-root", str(dataset), "--out", str(out)])
+    r = runner.invoke(app, ["scenes", "show", SCENE, "--dataset-root", str(dataset), "--out", str(out)])
     assert r.exit_code == 0, r.output
     img = cv2.imread(str(out))
     assert img is not None and img.shape[0] > 300 and img.shape[1] > 300
-    name = sorted(p.name for p in (dataset / "easy-4" / "jpg_rgb").iterdir())[3]
+    name = sorted(p.name for p in (dataset / SCENE / "jpg_rgb").iterdir())[3]
     fout = tmp_path / "frame.png"
-    r = runner.invoke(app, ["scenes", "show", str(dataset / "easy-4"), "--frame", name, "--out", str(fout)])
+    r = runner.invoke(app, ["scenes", "show", str(dataset / SCENE), "--frame", name, "--out", str(fout)])
     assert r.exit_code == 0, r.output
     assert cv2.imread(str(fout)) is not None
 
@@ -83,7 +85,7 @@ def test_errors_exit_2(dataset, tmp_path):
         (["scenes", "list", "--dataset-root", str(empty)], "no scene folders"),
         (["scenes", "show", "nope", "--dataset-root", str(dataset), "--out", str(tmp_path / "x.png")],
          "unknown scene 'nope'"),
-        (["scenes", "show", "easy-4", "--dataset-root", str(dataset), "--frame", "000000000000000.jpg",
+        (["scenes", "show", SCENE, "--dataset-root", str(dataset), "--frame", "000000000000000.jpg",
           "--out", str(tmp_path / "x.png")], "no image"),
         (["scenes", "generate", "--difficulty", "easy", "--seed", "4", "--out", str(dataset)], "exists"),
         (["scenes", "generate", "--difficulty", "tricky", "--out", str(tmp_path)], "unknown difficulty"),
@@ -101,7 +103,7 @@ def test_unknown_scene_lists_known(dataset, tmp_path):
     r = runner.invoke(app, ["scenes", "show", "Home_999_1", "--dataset-root", str(dataset), "--out",
                             str(tmp_path / "m.png")])
     assert r.exit_code == 2
-    assert "easy-4" in _err(r) and "syn_easy_1" in _err(r)
+    assert SCENE in _err(r) and "syn_easy_1" in _err(r)
 
 
 def test_bad_scene_folder_is_one_line(dataset, tmp_path):
@@ -109,9 +111,9 @@ def test_bad_scene_folder_is_one_line(dataset, tmp_path):
 
     bad_root = tmp_path / "bad"
     shutil.copytree(dataset, bad_root)
-    (bad_root / "easy-4" / "annotations.json").write_text("{\n  \"x\": \n")
-    (bad_root / "easy-4" / "avskit_cache.npz").unlink(missing_ok=True)
-    r = runner.invoke(app, ["scenes", "show", "easy-4", "--dataset-root", str(bad_root), "--out",
+    (bad_root / SCENE / "annotations.json").write_text("{\n  \"x\": \n")
+    (bad_root / SCENE / "avskit_cache.npz").unlink(missing_ok=True)
+    r = runner.invoke(app, ["scenes", "show", SCENE, "--dataset-root", str(bad_root), "--out",
                             str(tmp_path / "m.png")])
     assert r.exit_code == 2
     line = _err(r).strip()
@@ -124,6 +126,10 @@ def test_search_on_a_written_folder_matches_the_builtin_scene(tmp_path):
     root = tmp_path / "root"
     r = runner.invoke(app, ["scenes", "generate", "--difficulty", "easy", "--seed", "3", "--out", str(root)])
     assert r.exit_code == 0, _err(r)
+    assert "Home_920_1 (easy-3:" in r.stdout
+    # episode seeds derive from the scene name: under the built-in scene's name, the folder
+    # (boxes in its 320×180 pixels, pointers by image name) gives exactly the same episodes
+    (root / SCENE).rename(root / "easy-3")
     args = ["search", "--scene", "easy-3", "--episodes", "4", "--seed", "2", "--sims", "128", "--json"]
     builtin = runner.invoke(app, args)
     folder = runner.invoke(app, args + ["--dataset-root", str(root)])

@@ -94,18 +94,31 @@ def generate(
     difficulty: str = typer.Option("easy", "--difficulty", help="easy, medium or hard."),
     seed: int = typer.Option(0, "--seed", help="Generator seed."),
     out: Path = typer.Option(..., "--out", help="Dataset root: the scene is written to OUT/NAME."),
-    resolution: str = typer.Option("320x180", "--resolution", help="Stored image size WxH (boxes stay at 1920×1080)."),
-    name: Optional[str] = typer.Option(None, "--name", help="Scene folder name (default DIFFICULTY-SEED)."),
+    resolution: str = typer.Option("320x180", "--resolution", help="Stored image size WxH (boxes are written in "
+                                                                    "its pixels)."),
+    name: Optional[str] = typer.Option(None, "--name", help="Scene folder name Home_9NN_S (synthetic house numbers "
+                                                            "900–999; default: the folder of this scene in OUT, else "
+                                                            "the first free Home_9NN_1 from 920)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing scene folder."),
 ) -> None:
     """Generate a synthetic scene and write it as an AVD-format scene folder."""
     size = _resolution(resolution)
     if difficulty not in ("easy", "medium", "hard"):
         raise AvskitError(f"unknown difficulty {difficulty!r}; known: easy, medium, hard")
-    scene_name = name or f"{difficulty}-{seed}"
-    if not re.fullmatch(r"[A-Za-z0-9_.\-]+", scene_name) or scene_name.startswith("."):
-        raise AvskitError(f"--name must be a plain folder name, got {scene_name!r}")
-    target = Path(out).expanduser() / scene_name
+    from avskit_scenes.avd_writer import AVD_FOLDER_RE, SYNTHETIC_HOUSES
+
+    syn_name = f"{difficulty}-{seed}"
+    root = Path(out).expanduser()
+    if name is not None:
+        m = AVD_FOLDER_RE.match(name)
+        if m is None or m.group(1) != "Home" or int(m.group(2)) not in SYNTHETIC_HOUSES:
+            raise AvskitError(f"--name must be Home_NNN_S with NNN in {SYNTHETIC_HOUSES.start}–"
+                              f"{SYNTHETIC_HOUSES.stop - 1} (the official AVD loader finds a scene's folder from its "
+                              f"image names; real AVD houses are 001–016 and 101–109), got {name!r}")
+        scene_name = name
+    else:
+        scene_name = default_folder(root, syn_name)
+    target = root / scene_name
     if target.exists() and not overwrite:
         raise AvskitError(f"{target} exists (use --overwrite to replace it)")
     from rich.console import Console
@@ -113,9 +126,8 @@ def generate(
     err = Console(stderr=True)
     import copy
 
-    # a shallow copy: the source memoises its scenes, and other callers must keep the name
-    scene = copy.copy(_source("synthetic").load(f"{difficulty}-{seed}"))
-    scene.name = scene_name
+    # a shallow copy: the writer must not touch the source's memoised Scene
+    scene = copy.copy(_source("synthetic").load(syn_name))
     from avskit_scenes.avd_writer import write_scene
 
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
@@ -125,7 +137,36 @@ def generate(
         task = prog.add_task("images", total=scene.n)
         path = write_scene(scene, target, image_size=size, overwrite=overwrite, workers=2,
                            progress=lambda done, total: prog.update(task, completed=done))
-    typer.echo(f"wrote {path} ({scene.n} images at {size[0]}x{size[1]}, {len(scene.targets)} targets)")
+    typer.echo(f"wrote {path} ({syn_name}: {scene.n} images at {size[0]}x{size[1]}, {len(scene.targets)} targets)")
+
+
+#: first house number ``scenes generate`` gives a scene (900–919 are the built-in scenes' numbers)
+FIRST_GENERATED_HOUSE = 920
+
+
+def default_folder(root: Path, scene_name: str) -> str:
+    """The folder of synthetic scene ``scene_name`` under ``root``: the ``Home_9NN_S`` folder whose
+    ``avskit_scene.json`` names it, else the first free ``Home_9NN_1`` from
+    :data:`FIRST_GENERATED_HOUSE` (AvskitError when all are taken)."""
+    from avskit_scenes.avd import META_FILE
+    from avskit_scenes.avd_writer import AVD_FOLDER_RE, SYNTHETIC_HOUSES, synthetic_folder_name
+
+    taken = set()
+    if root.is_dir():
+        for d in sorted(root.iterdir()):
+            if not AVD_FOLDER_RE.match(d.name):
+                continue
+            taken.add(d.name)
+            try:
+                if json.loads((d / META_FILE).read_text()).get("name") == scene_name:
+                    return d.name
+            except (OSError, ValueError, AttributeError):
+                pass
+    for house in range(FIRST_GENERATED_HOUSE, SYNTHETIC_HOUSES.stop):
+        if synthetic_folder_name(house) not in taken:
+            return synthetic_folder_name(house)
+    raise AvskitError(f"{root}: every folder Home_{FIRST_GENERATED_HOUSE}_1 … Home_{SYNTHETIC_HOUSES.stop - 1}_1 is "
+                      "taken; pass --name Home_9NN_S with a free scan digit S")
 
 
 @app.command("show")

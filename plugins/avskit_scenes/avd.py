@@ -29,6 +29,14 @@ Rules (each parameter is a field of :class:`AVDLoadParams`, also an ``-o`` optio
   returned as stored (e.g. 960×540 or 320×180): ``scene.frames.camera`` is the camera of
   the stored RGB images and ``scene.frames.box_scale`` = (sx, sy) maps a full-resolution
   box to them (``frames.to_image_boxes`` / ``frames.to_full_boxes``).
+* **Boxes** in ``annotations.json`` are in the pixels of the stored images (AVD's rule; the
+  official loader crops them from the image directly), so the Scene's ``gt_boxes`` are
+  those scaled to the full-resolution camera (:func:`avskit_scenes.frames.image_to_full_boxes`;
+  the identity for 1920×1080 images). Folders written by avskit keep the exact
+  full-resolution boxes in ``avskit_full_boxes.json``, used instead while they agree with
+  ``annotations.json`` (each one's covering image box is the annotated box), else ignored.
+  A folder whose ``avskit_scene.json`` has no ``box_pixels`` entry was written by an older
+  avskit with boxes at the camera's resolution, and is read so.
 * **Floor map**: :func:`avskit.floor_map.floor_map_from_depth` over every pose's depth
   image (the generator calls the same function on the same depth, so a written synthetic
   scene gets its own map back), with the :class:`~avskit.floor_map.FloorMapParams` the
@@ -84,12 +92,14 @@ from avskit.errors import DatasetError, OptionError
 from avskit.interfaces import SceneSource
 from avskit.scene import ACTIONS, AVD_CAMERA, EXTRA_ACTIONS, Camera, GridMap, Scene, Target
 
-from .frames import BoxScaling
+from .frames import BoxScaling, full_to_image_boxes, image_to_full_boxes
 
 #: bump to invalidate every avskit_cache.npz
 CACHE_VERSION = 1
 CACHE_FILE = "avskit_cache.npz"
 META_FILE = "avskit_scene.json"
+#: the writer's full-resolution copy of the boxes (module docstring, "Boxes")
+FULL_BOXES_FILE = "avskit_full_boxes.json"
 #: the paper's (and EAT's) difficulty classes of AVD scenes
 AVD_DIFFICULTY = {"Home_005_2": "easy", "Home_015_1": "easy", "Home_001_2": "medium",
                   "Home_016_1": "medium", "Home_014_2": "medium", "Home_003_2": "hard",
@@ -550,6 +560,8 @@ def load_scene_folder(scene_dir: Path | str, **params) -> Scene:
     _need(rgb0, scene_dir)
     frames = AVDFrames(scene_dir, names, camera, _image_size(rgb0), name_of, p.target_views_dir)
 
+    gt_boxes, box_note = _scene_boxes(scene_dir, names, gt_boxes, frames.image_size, (camera.width, camera.height),
+                                      legacy="box_pixels" not in smeta if meta_path.exists() else False)
     mount = p.mount_height if p.mount_height is not None else smeta.get("mount_height")
     depth_dir = scene_dir / "high_res_depth"
 
@@ -569,6 +581,8 @@ def load_scene_folder(scene_dir: Path | str, **params) -> Scene:
         "imgpos": _file_sig(avdb / "image_positions.json"), "meta": _file_sig(meta_path),
         "depth": _dir_sig(depth_dir), "img_size": frames.image_size,
         "code": _module_sig(floor_map, visibility),
+        # only when present, so that caches of folders without it stay valid
+        **({"full_boxes": _file_sig(scene_dir / FULL_BOXES_FILE)} if (scene_dir / FULL_BOXES_FILE).exists() else {}),
     }, sort_keys=True, default=str)
     key = hashlib.sha256(key_src.encode()).hexdigest()
     cache_path = scene_dir / CACHE_FILE
@@ -641,7 +655,8 @@ def load_scene_folder(scene_dir: Path | str, **params) -> Scene:
                               np.zeros(3), dest, starts)
 
     meta = {"scene_dir": str(scene_dir), "mirrored": mirrored, "scale": st.scale,
-            "shortest_path_lengths": spl, "skipped_targets": skipped, "loader_params": pdict}
+            "shortest_path_lengths": spl, "skipped_targets": skipped, "loader_params": pdict,
+            "boxes": box_note}
     if avdb_spl is not None:
         meta["avdb_shortest_path_lengths"] = avdb_spl
     difficulty = smeta.get("difficulty") or AVD_DIFFICULTY.get(sname)
@@ -654,6 +669,35 @@ def load_scene_folder(scene_dir: Path | str, **params) -> Scene:
     if p.cache and fused is not None:  # computed something new: (re)write the cache, last
         _write_cache(cache_path, cached)
     return scene
+
+
+def _scene_boxes(scene_dir: Path, names: list[str], boxes: list[np.ndarray], image_size: tuple[int, int],
+                 full_size: tuple[int, int], legacy: bool) -> tuple[list[np.ndarray], str]:
+    """The Scene's full-resolution boxes from the annotated (image-pixel) ones (module docstring, "Boxes").
+
+    Returns the boxes and how they were obtained: ``same size``, ``legacy`` (already at the
+    camera's resolution), ``avskit_full_boxes.json`` or ``scaled``.
+    """
+    if legacy:
+        return boxes, "legacy (camera pixels)"
+    if tuple(image_size) == tuple(full_size):
+        return boxes, "same size"
+    path = scene_dir / FULL_BOXES_FILE
+    if path.exists():
+        data = read_json(path)
+        try:
+            stored = data["boxes"]
+            sizes_ok = list(data["camera_size"]) == list(full_size) and list(data["image_size"]) == list(image_size)
+            full = [np.array(stored.get(nm, []), dtype=np.int64).reshape(-1, 6) for nm in names]
+        except (KeyError, TypeError, ValueError, AttributeError):
+            raise DatasetError(f"{path}: expected camera_size, image_size and boxes per image name") from None
+        if sizes_ok and all(np.array_equal(full_to_image_boxes(f, full_size, image_size), b)
+                            for f, b in zip(full, boxes)):
+            return full, FULL_BOXES_FILE
+        note = f"scaled ({FULL_BOXES_FILE} ignored: it disagrees with annotations.json)"
+    else:
+        note = "scaled"
+    return [image_to_full_boxes(b, image_size, full_size) for b in boxes], note
 
 
 def _build_map(frames: AVDFrames, poses: np.ndarray, camera: Camera, fmp, vis_kw: dict):
@@ -888,5 +932,5 @@ class AVDSource(SceneSource):
 
 __all__ = ["AVDSource", "AVDOptions", "AVDLoadParams", "AVDFrames", "load_scene_folder", "read_json",
            "read_annotations", "read_image_structs", "read_instance_id_map", "read_cameras_txt",
-           "depth_name", "destination_rule", "start_rule", "estimate_mount_height", "CACHE_FILE",
+           "depth_name", "destination_rule", "FULL_BOXES_FILE", "start_rule", "estimate_mount_height", "CACHE_FILE",
            "META_FILE", "MAT_FIELDS", "ANNOTATION_KEYS"]

@@ -14,8 +14,27 @@ Conventions (the loader's, :mod:`avskit_scenes.avd`):
   ``scale`` (an integer, :data:`DEFAULT_SCALE`) makes world units arbitrary, as COLMAP's are.
 * ``R`` (world → camera, rows = camera right, down, forward in world coordinates), ``t`` =
   −R·world_pos and ``quat`` (w, x, y, z of R) are filled for every view.
-* Boxes: the Scene's ``gt_boxes`` (full-resolution camera pixels, inclusive), as given.
-* Movement pointers: ``next_pose`` → file names; −1 → ``""``.
+* Folder and image names (the official loader's convention: it finds a scene's folder from
+  an image name, first digit 0/1 = Home/Office, digits 2–4 the house number, digit 5 the
+  scan: ``090010000010101.jpg`` → ``Home_900_1``): a folder named ``Home_NNN_S`` gets image
+  names ``0NNNS<index:06d>0101.jpg`` (the Scene's own names re-prefixed); other folder
+  names keep the Scene's names (avskit reads them; the official loader does not find
+  them). Synthetic scenes are ``Home`` scenes with house numbers in
+  :data:`SYNTHETIC_HOUSES` (900–999), clear of the real AVD's (001–016 public, 101–109
+  in TDID's extra scans).
+* Boxes: in the pixels of the written image (AVD's rule: a box is in the pixels of the
+  image it annotates), the covering box of the Scene's full-resolution box
+  (:func:`avskit_scenes.frames.full_to_image_boxes`: inside the image, exact when the
+  sizes agree); the difficulty is the Scene's (AVD defines it at 1920×1080). Smaller
+  images cannot hold 1920×1080 precision, so the Scene's boxes are also kept in
+  ``avskit_full_boxes.json`` (:data:`FULL_BOXES_FILE`), which the loader uses only while
+  it agrees with ``annotations.json``; ``avskit_scene.json`` records
+  ``"box_pixels": "image"`` (folders written before this rule have boxes at the camera's
+  resolution, and the loader reads them so).
+* ``cameras.txt``: the camera at its calibration resolution (1920×1080, as the real AVD
+  ships it, also when users halve the images); the loader scales it to the stored images.
+* Movement pointers: ``next_pose`` → file names; −1 → ``""``; every pointer names a
+  written image.
 * ``AVDB/shortest_path_lengths.json``: ``[L0, L1]`` with L0 the BFS moves to the nearest
   destination and L1 = L0 (AVDB's second figure is undocumented).
 * ``AVDB/object_locations.json`` and ``image_positions.json``: AVD world frame, mm.
@@ -49,21 +68,61 @@ from avskit.errors import DatasetError
 from avskit.fileio import atomic_write
 from avskit.scene import Scene
 
-from .avd import MAT_FIELDS, META_FILE, depth_name, read_instance_id_map
+from .avd import FULL_BOXES_FILE, MAT_FIELDS, META_FILE, depth_name, read_instance_id_map
+from .frames import full_to_image_boxes
 
 #: integer scale of image_structs.mat: world units × 250 = mm
 DEFAULT_SCALE = 250
 #: image-name prefix of written scenes: type 0 (Home), scene number 900, scan 1
 DEFAULT_PREFIX = "09001"
+#: house numbers of synthetic scenes (``Home_9NN_S``): the real AVD uses 001–016 (public scans)
+#: and 101–109 (TDID's extra scans), so no synthetic folder can shadow a real one
+SYNTHETIC_HOUSES = range(900, 1000)
 _NAME_RE = re.compile(r"^\d{15}\.jpg$")
+#: an AVD scene folder name, as the official loader builds it from an image name
+AVD_FOLDER_RE = re.compile(r"^(Home|Office)_(\d{3})_(\d)$")
+_TYPE_DIGIT = {"Home": "0", "Office": "1"}
 
 Progress = Callable[[int, int], None]
 
 
-def image_names_for(scene: Scene, prefix: str = DEFAULT_PREFIX) -> list[str]:
-    """The scene's AVD image names if it has valid ones, else ``<prefix><index:06d>0101.jpg``."""
+def folder_prefix(folder_name: str) -> str | None:
+    """``Home_900_1`` → ``"09001"``, the image-name prefix the official loader maps to that folder;
+    None for a name that is not ``Home|Office_NNN_S``."""
+    m = AVD_FOLDER_RE.match(folder_name)
+    return None if m is None else _TYPE_DIGIT[m.group(1)] + m.group(2) + m.group(3)
+
+
+def folder_of_image(image_name: str) -> str:
+    """The scene folder the official AVD loader reads ``image_name`` from (``0`` = Home, else Office)."""
+    kind = "Home" if image_name[0] == "0" else "Office"
+    return f"{kind}_{image_name[1:4]}_{image_name[4]}"
+
+
+def synthetic_folder_name(house: int, scan: int = 1) -> str:
+    """``Home_<house>_<scan>`` for a synthetic scene; DatasetError outside :data:`SYNTHETIC_HOUSES`."""
+    if int(house) not in SYNTHETIC_HOUSES or not 0 <= int(scan) <= 9:
+        raise DatasetError(f"synthetic scenes use house numbers {SYNTHETIC_HOUSES.start}–{SYNTHETIC_HOUSES.stop - 1} "
+                           f"and scans 0–9, got house {house}, scan {scan}")
+    return f"Home_{int(house):03d}_{int(scan)}"
+
+
+def image_names_for(scene: Scene, prefix: str = DEFAULT_PREFIX, folder: str | None = None) -> list[str]:
+    """Image names to write (module docstring).
+
+    A ``folder`` named ``Home|Office_NNN_S`` fixes the prefix: the Scene's valid names are
+    re-prefixed (index digits kept), or ``<prefix><index:06d>0101.jpg`` are made. Otherwise
+    the Scene's names if valid, else names with ``prefix``.
+    """
     names = scene.image_names
-    if names and all(_NAME_RE.match(n) for n in names) and len(set(names)) == len(names) and names == sorted(names):
+    valid = bool(names) and all(_NAME_RE.match(n) for n in names) and len(set(names)) == len(names) \
+        and names == sorted(names)
+    fixed = folder_prefix(folder) if folder else None
+    if fixed is not None:
+        if valid and len({n[:5] for n in names}) == 1:
+            return [fixed + n[5:] for n in names]
+        prefix = fixed
+    elif valid:
         return list(names)
     if not (len(prefix) == 5 and prefix.isdigit()):
         raise DatasetError(f"image-name prefix must be 5 digits, got {prefix!r}")
@@ -129,12 +188,16 @@ def image_structs_array(scene: Scene, names: list[str], scale: int = DEFAULT_SCA
     return arr
 
 
-def annotations_dict(scene: Scene, names: list[str]) -> dict:
-    """``annotations.json``: every key of every image, integer boxes, pointers by file name."""
+def annotations_dict(scene: Scene, names: list[str], image_size: tuple[int, int] | None = None) -> dict:
+    """``annotations.json``: every key of every image, integer boxes in the pixels of images of
+    ``image_size`` (default: the Scene camera's), pointers by file name."""
     col = {a: i for i, a in enumerate(scene.actions)}
+    full = (scene.camera.width, scene.camera.height)
+    size = tuple(image_size) if image_size is not None else full
     out = {}
     for i, nm in enumerate(names):
-        rec = {"bounding_boxes": [[int(v) for v in b[:6]] for b in np.asarray(scene.gt_boxes[i]).reshape(-1, 6)]}
+        boxes = full_to_image_boxes(np.asarray(scene.gt_boxes[i]).reshape(-1, 6), full, size)
+        rec = {"bounding_boxes": [[int(v) for v in b[:6]] for b in boxes]}
         for key in ("forward", "backward", "left", "right", "rotate_ccw", "rotate_cw"):
             if key in col:
                 j = int(scene.next_pose[i, col[key]])
@@ -145,6 +208,14 @@ def annotations_dict(scene: Scene, names: list[str]) -> dict:
             rec[key] = names[j] if j >= 0 else ""
         out[nm] = rec
     return out
+
+
+def full_boxes_dict(scene: Scene, names: list[str], image_size: tuple[int, int]) -> dict:
+    """``avskit_full_boxes.json``: the Scene's boxes at its camera's resolution, per image that has any."""
+    cam = scene.camera
+    return {"camera_size": [cam.width, cam.height], "image_size": [int(v) for v in image_size],
+            "boxes": {nm: [[int(v) for v in b[:6]] for b in np.asarray(scene.gt_boxes[i]).reshape(-1, 6)]
+                      for i, nm in enumerate(names) if len(scene.gt_boxes[i])}}
 
 
 def _instances(scene: Scene) -> dict[int, str]:
@@ -330,7 +401,7 @@ def write_scene(scene: Scene, scene_dir: Path | str, *, image_size: tuple[int, i
     W, H = (int(v) for v in image_size)
     if W <= 0 or H <= 0:
         raise DatasetError(f"image size must be positive, got {W}x{H}")
-    names = image_names_for(scene, prefix)
+    names = image_names_for(scene, prefix, scene_dir.name)
     instances = _instances(scene)
     # check the id map before any work: a clash must not leave anything behind
     idmap = root / "instance_id_map.txt"
@@ -363,7 +434,9 @@ def write_scene(scene: Scene, scene_dir: Path | str, *, image_size: tuple[int, i
                 if progress is not None:
                     progress(i + 1, total)
 
-        _json(tmp / "annotations.json", annotations_dict(scene, names))
+        _json(tmp / "annotations.json", annotations_dict(scene, names, (W, H)))
+        if (W, H) != (scene.camera.width, scene.camera.height):  # the boxes at the Scene's precision
+            _json(tmp / FULL_BOXES_FILE, full_boxes_dict(scene, names, (W, H)))
         scipy.io.savemat(str(tmp / "image_structs.mat"),
                          {"image_structs": image_structs_array(scene, names, scale),
                           "scale": np.array([[int(scale)]], dtype=np.int32)})
@@ -410,7 +483,8 @@ def write_scene(scene: Scene, scene_dir: Path | str, *, image_size: tuple[int, i
 
         layout = scene.meta.get("layout")
         meta = {"name": scene.name, "difficulty": scene.difficulty, "mount_height": float(cam.mount_height),
-                "source": scene.source, "image_size": [W, H], "scale": int(scale), "avd_frame": "y_down"}
+                "source": scene.source, "image_size": [W, H], "scale": int(scale), "avd_frame": "y_down",
+                "box_pixels": "image"}
         if layout is not None:
             meta["generator"] = {"difficulty": getattr(layout, "difficulty", None), "seed": getattr(layout, "seed", None)}
         for key in ("floor_map", "visibility"):  # the map rule's parameters, so the loader rebuilds the same map
@@ -435,5 +509,6 @@ def write_scene(scene: Scene, scene_dir: Path | str, *, image_size: tuple[int, i
     return scene_dir
 
 
-__all__ = ["write_scene", "image_names_for", "image_structs_array", "annotations_dict", "merge_instance_id_map",
+__all__ = ["write_scene", "image_names_for", "folder_prefix", "folder_of_image", "synthetic_folder_name",
+           "full_boxes_dict", "SYNTHETIC_HOUSES", "AVD_FOLDER_RE", "image_structs_array", "annotations_dict", "merge_instance_id_map",
            "avd_world_mm", "DEFAULT_SCALE", "DEFAULT_PREFIX"]

@@ -35,6 +35,45 @@ class BoxScaling:
         return self._scaled(boxes, 1.0 / self.box_scale[0], 1.0 / self.box_scale[1])
 
 
+def full_to_image_boxes(boxes, full_size: tuple[int, int], image_size: tuple[int, int]) -> np.ndarray:
+    """Integer boxes at ``full_size`` pixels → the integer boxes that cover them at ``image_size``.
+
+    Inclusive pixel boxes (AVD's ``[xmin, ymin, xmax, ymax, ...]``; columns after the fourth are
+    kept). A full-resolution pixel ``x`` spans ``[x, x + 1)``; the image box is the smallest one
+    whose pixels cover that span, clipped to the image, so it always lies inside the image.
+    Exact integer arithmetic: the identity when the sizes are equal.
+    """
+    b = np.array(boxes, dtype=np.int64, copy=True).reshape(-1, np.shape(boxes)[-1] if np.size(boxes) else 6)
+    (FW, FH), (W, H) = (int(v) for v in full_size), (int(v) for v in image_size)
+    if (FW, FH) == (W, H) or not len(b):
+        return b
+    b[:, 0] = (b[:, 0] * W) // FW
+    b[:, 1] = (b[:, 1] * H) // FH
+    b[:, 2] = -((-(b[:, 2] + 1) * W) // FW) - 1
+    b[:, 3] = -((-(b[:, 3] + 1) * H) // FH) - 1
+    b[:, [0, 2]] = np.clip(b[:, [0, 2]], 0, W - 1)
+    b[:, [1, 3]] = np.clip(b[:, [1, 3]], 0, H - 1)
+    return b
+
+
+def image_to_full_boxes(boxes, image_size: tuple[int, int], full_size: tuple[int, int]) -> np.ndarray:
+    """Integer boxes in ``image_size`` pixels → integer boxes spanning the same area at ``full_size``.
+
+    The inverse of :func:`full_to_image_boxes` up to the resolution lost in the image: the
+    pixel edges are scaled and rounded (``xmin`` from the left edge, ``xmax`` from the right).
+    """
+    b = np.array(boxes, dtype=np.int64, copy=True).reshape(-1, np.shape(boxes)[-1] if np.size(boxes) else 6)
+    (W, H), (FW, FH) = (int(v) for v in image_size), (int(v) for v in full_size)
+    if (FW, FH) == (W, H) or not len(b):
+        return b
+    f = b[:, :4].astype(float)
+    b[:, 0] = np.round(f[:, 0] * FW / W)
+    b[:, 1] = np.round(f[:, 1] * FH / H)
+    b[:, 2] = np.round((f[:, 2] + 1) * FW / W) - 1
+    b[:, 3] = np.round((f[:, 3] + 1) * FH / H) - 1
+    return b
+
+
 class SyntheticFrames(BoxScaling):
     """BGR + depth per pose rendered on demand from the layout (small LRU cache).
 
