@@ -52,6 +52,9 @@ def test_generate_writes_avd_folder(dataset):
     assert (dataset / "instance_id_map.txt").exists()
     img = next((sd / "jpg_rgb").iterdir())
     assert cv2.imread(str(img)).shape == (45, 80, 3)
+    from test_avd_official import check_official_conventions
+
+    assert check_official_conventions(dataset, SCENE) > 0  # every image found, box inside, pointer valid
 
 
 def test_list(dataset):
@@ -90,6 +93,8 @@ def test_errors_exit_2(dataset, tmp_path):
         (["scenes", "generate", "--difficulty", "easy", "--seed", "4", "--out", str(dataset)], "exists"),
         (["scenes", "generate", "--difficulty", "tricky", "--out", str(tmp_path)], "unknown difficulty"),
         (["scenes", "generate", "--out", str(tmp_path), "--resolution", "big"], "WIDTHxHEIGHT"),
+        (["scenes", "generate", "--out", str(tmp_path), "--name", "Home_001_1"], "900–999"),
+        (["scenes", "generate", "--out", str(tmp_path), "--name", "easy-4"], "Home_NNN_S"),
     ]
     for args, msg in cases:
         r = runner.invoke(app, args)
