@@ -55,6 +55,9 @@ try:
     _eval.register(app)
 except ImportError:  # pragma: no cover
     pass
+from . import score as _score  # noqa: E402
+
+_score.register(app)
 
 
 def main() -> None:
