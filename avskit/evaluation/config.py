@@ -1,0 +1,78 @@
+"""What an evaluation is (:class:`EvalConfig`) and the fingerprint recorded in run.json.
+
+The fingerprint is everything that determines the episode records (components as
+described by the built objects, options, scenes, seeds); ``--resume`` compares it with the
+one stored in run.json so that two configurations are never mixed in one results folder.
+"""
+from __future__ import annotations
+
+import platform
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+from ..episode import MAX_MOVES
+
+if TYPE_CHECKING:
+    from .plan import MethodPlan
+
+@dataclass
+class EvalConfig:
+    """What to evaluate (everything that determines the episode records)."""
+
+    scenes: list[str]
+    methods: list[str]
+    detector: str = "gt"
+    detector_options: dict[str, str] = field(default_factory=dict)
+    #: slot → {option: value} for planner/belief/termination/docking, applied to the
+    #: methods whose component in that slot has the option
+    component_options: dict[str, dict[str, str]] = field(default_factory=dict)
+    sims: int | None = None
+    seed: int = 0
+    max_moves: int = MAX_MOVES
+    max_episodes: int | None = None
+    dataset_root: str | None = None
+    #: extra plugin modules (importable names) registered here and in every worker
+    plugins: tuple[str, ...] = ()
+
+
+def _versions() -> dict:
+    import importlib.metadata as md
+
+    try:
+        from .. import __version__
+    except ImportError:  # a broken editable install (namespace package)
+        __version__ = md.version("avskit")
+    out = {"avskit": __version__, "python": platform.python_version(), "platform": platform.platform()}
+    for dist in ("numpy", "numba", "scipy", "ray"):
+        try:
+            out[dist] = md.version(dist)
+        except md.PackageNotFoundError:
+            pass
+    return out
+
+
+def _providers(plans: list[MethodPlan]) -> dict:
+    from ..registry import get_registry
+
+    reg = get_registry()
+    out = {}
+    for p in plans:
+        for kind, name in (("planner", p.spec.planner), ("belief", p.spec.belief),
+                           ("termination", p.spec.termination), ("docking", p.spec.docking),
+                           ("detector", p.detector)):
+            e = reg.get(kind, name)
+            out[f"{kind}:{name}"] = {"plugin": e.plugin, "distribution": e.distribution, "version": e.version}
+    return out
+
+
+def _fingerprint_conflicts(old: dict, new: dict) -> list[str]:
+    """Differences that make resuming into ``old`` mix configurations."""
+    probs = []
+    for k in ("seed", "max_moves", "detector", "dataset_root"):
+        if old.get(k) != new.get(k):
+            probs.append(f"{k} {old.get(k)!r} → {new.get(k)!r}")
+    om, nm = old.get("methods", {}), new.get("methods", {})
+    for label in set(om) & set(nm):
+        if om[label].get("components") != nm[label].get("components"):
+            probs.append(f"components of {label}")
+    return probs

@@ -1,0 +1,210 @@
+"""Executors: the same worker code in this process, a local process pool, or Ray.
+
+Every executor yields ``("ok", key, line, success)`` or ``("error", key, traceback, seed)``
+tuples as episodes finish, in any order: the records do not depend on who ran them.
+"""
+from __future__ import annotations
+
+import os
+import pickle
+import signal
+import threading
+import time
+import traceback
+from typing import Any, Iterator
+
+from ..errors import AvskitError, MissingExtraError
+from .plan import MethodPlan, Task, _register_plugins
+from .store import record_line
+
+class EpisodeFailed(RuntimeError):
+    """An episode raised inside a component (a bug, not a user error: exit code 3).
+
+    The message names the episode (method, scene, target, start, seed) so that it can be
+    replayed alone with ``avskit viz``; ``worker_traceback`` is the worker's traceback.
+    """
+
+    def __init__(self, message: str, worker_traceback: str = "") -> None:
+        super().__init__(message)
+        self.worker_traceback = worker_traceback
+
+
+class WorkerCrashed(RuntimeError):
+    """A worker process died; the episodes finished before are on disk (exit code 3)."""
+
+
+
+class _Worker:
+    """Per-process state: scenes (unpickled on first use) and components per method."""
+
+    def __init__(self, payload: dict, scene_blobs: dict[str, bytes | None]) -> None:
+        _register_plugins(payload["plugins"], payload["plugin_paths"])
+        self.plans: dict[str, MethodPlan] = {p.label: p for p in payload["plans"]}
+        self.max_moves = payload["max_moves"]
+        self.dataset_root = payload["dataset_root"]
+        self.scene_blobs = scene_blobs
+        self.scenes: dict[str, Any] = {}
+        self.components = {label: plan.build() for label, plan in self.plans.items()}
+
+    def scene(self, name: str):
+        s = self.scenes.get(name)
+        if s is None:
+            blob = self.scene_blobs.get(name)
+            if blob is not None:
+                s = pickle.loads(blob)
+            else:
+                from ..api import load_scene
+
+                s = load_scene(name, self.dataset_root)
+            self.scenes[name] = s
+        return s
+
+    def run(self, task: Task) -> tuple:
+        from ..episode import run_episode
+
+        try:
+            scene = self.scene(task.scene)
+            rec = run_episode(scene, scene.targets[task.target], task.start, self.components[task.method],
+                              seed=task.seed, method=task.method, max_moves=self.max_moves)
+            return ("ok", task.key, record_line(rec), bool(rec.success))
+        except KeyboardInterrupt:
+            raise
+        except Exception as exc:  # reported with the episode's identity
+            return ("error", task.key, f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}", task.seed)
+
+
+_WORKER: _Worker | None = None
+
+
+def _watch_parent(ppid: int) -> None:
+    while True:
+        time.sleep(1.0)
+        if os.getppid() != ppid:  # parent died (e.g. SIGKILL): do not linger
+            os._exit(1)
+
+
+#: thread-pool variables a worker sets (unless the user did) before torch or numpy start theirs
+THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+def _init_pool_worker(payload: dict, scene_blobs: dict, threads: int = 1) -> None:
+    """Build the worker's components; ``threads`` = cores / workers for torch and BLAS.
+
+    Without the limit every worker's torch (``tdid``) starts one OpenMP thread per core,
+    and N workers × N spinning threads on N cores ran a tdid evaluation ~10× slower.
+    """
+    global _WORKER
+    for var in THREAD_ENV:
+        os.environ.setdefault(var, str(threads))
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
+    _WORKER = _Worker(payload, scene_blobs)
+
+
+def _init_ray_worker(payload: dict, scenes_ref) -> None:
+    global _WORKER
+    import ray
+
+    blobs = ray.get(scenes_ref) if isinstance(scenes_ref, ray.ObjectRef) else scenes_ref
+    _WORKER = _Worker(payload, blobs)
+
+
+def _run_task(task: Task) -> tuple:
+    assert _WORKER is not None, "worker not initialised"
+    return _WORKER.run(task)
+
+
+def _scene_blobs(scenes: dict) -> dict[str, bytes | None]:
+    """Each scene pickled once (None: not picklable, the worker loads it by name)."""
+    out: dict[str, bytes | None] = {}
+    for name, s in scenes.items():
+        try:
+            out[name] = pickle.dumps(s, protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception:
+            out[name] = None
+    return out
+
+
+def _results_inprocess(tasks, payload, scenes) -> Iterator[tuple]:
+    w = _Worker(payload, {})
+    w.scenes.update(scenes)
+    for t in tasks:
+        yield w.run(t)
+
+
+class _PoolRun:
+    """Local ``spawn`` process pool (``concurrent.futures``): unlike ``multiprocessing.Pool``
+    it fails loudly instead of hanging when a worker dies (OOM kill, segfault) or its
+    initializer raises."""
+
+    def __init__(self, tasks, payload, scenes, workers: int) -> None:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        threads = max(1, (os.cpu_count() or 1) // workers)
+        self.ex = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_pool_worker,
+                                      initargs=(payload, _scene_blobs(scenes), threads))
+        self.futures = [self.ex.submit(_run_task, t) for t in tasks]
+
+    def __iter__(self):
+        from concurrent.futures import as_completed
+        from concurrent.futures.process import BrokenProcessPool
+
+        try:
+            for f in as_completed(self.futures):
+                yield f.result()
+        except BrokenProcessPool:
+            raise WorkerCrashed("a worker process died (killed by the OS, out of memory, a crash in "
+                                "compiled code, or a failing plugin import); the finished episodes are "
+                                "saved, rerun with --resume") from None
+
+    def close(self, ok: bool) -> None:
+        if ok:
+            self.ex.shutdown(wait=True)
+            return
+        procs = list((getattr(self.ex, "_processes", None) or {}).values())
+        self.ex.shutdown(wait=False, cancel_futures=True)
+        for p in procs:  # do not wait for the episodes in flight
+            if p.is_alive():
+                p.terminate()
+        for p in procs:
+            p.join(5)
+
+
+class _RayRun:
+    def __init__(self, tasks, payload, scenes, workers: int | None, address: str) -> None:
+        try:
+            import ray
+            from ray.util.multiprocessing import Pool
+        except ImportError:
+            raise MissingExtraError('the Ray executor needs the ray extra: pip install "avskit[ray]"') from None
+        self.ray = ray
+        self.started = False
+        if not ray.is_initialized():
+            env = {"env_vars": {"PYTHONPATH": os.pathsep.join(
+                [p for p in payload["plugin_paths"]] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])}}
+            kw = dict(include_dashboard=False, logging_level="ERROR", log_to_driver=False,
+                      runtime_env=env if payload["plugin_paths"] else None)
+            try:
+                if address == "local":
+                    ray.init(num_cpus=workers, **kw)
+                else:
+                    ray.init(address=address, **kw)
+            except (ConnectionError, RuntimeError, ValueError) as exc:
+                raise AvskitError(f"cannot connect to Ray at {address!r}: {exc}") from None
+            self.started = True
+        n = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        self.pool = Pool(processes=n, initializer=_init_ray_worker,
+                         initargs=(payload, ray.put(_scene_blobs(scenes))))
+        self.it = self.pool.imap_unordered(_run_task, tasks, chunksize=1)
+        self.workers = n
+
+    def __iter__(self):
+        return self.it
+
+    def close(self, ok: bool) -> None:
+        try:
+            self.pool.terminate()
+        finally:
+            if self.started:
+                self.ray.shutdown()

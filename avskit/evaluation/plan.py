@@ -1,0 +1,234 @@
+"""Planning an evaluation: scene groups, plugin modules, methods and the episode list.
+
+What runs is fixed here, before any episode starts: the scene names (benchmark groups
+resolved), each method's component recipe (:class:`MethodPlan`, built in every worker)
+and the AVDB episode list (:class:`Task`, one per method × scene × target × start pose,
+each with its own seed).
+"""
+from __future__ import annotations
+
+import sys
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+from ..episode import episode_seed
+from ..errors import AvskitError
+from ..methods import MethodSpec, resolve_method
+from .config import EvalConfig
+
+DIFFICULTIES = ("easy", "medium", "hard")
+#: the benchmark scenes per difficulty: synthetic (default) and the paper's AVD scans
+#: (with ``--dataset-root``; paper §5, Table 3).
+BENCHMARK_SCENES: dict[str, dict[str, tuple[str, ...]]] = {
+    "synthetic": {
+        "easy": ("syn_easy_1", "syn_easy_2"),
+        "medium": ("syn_medium_1", "syn_medium_2", "syn_medium_3"),
+        "hard": ("syn_hard_1", "syn_hard_2", "syn_hard_3"),
+    },
+    "avd": {
+        "easy": ("Home_005_2", "Home_015_1"),
+        "medium": ("Home_001_2", "Home_014_2", "Home_016_1"),
+        "hard": ("Home_003_2", "Home_004_2", "Home_013_1"),
+    },
+}
+
+
+@dataclass(frozen=True)
+class MethodPlan:
+    """A picklable recipe for one method's components (built in every worker)."""
+
+    label: str
+    spec: MethodSpec
+    detector: str
+    options: dict[str, dict[str, Any]]
+
+    def build(self):
+        from ..api import build_components
+
+        return build_components(self.spec, detector=self.detector, options=self.options)[1]
+
+
+
+@dataclass(frozen=True)
+class Task:
+    """One episode to run. ``key`` identifies it in ``episodes.jsonl``."""
+
+    method: str
+    scene: str
+    target: int
+    start: int
+    seed: int
+
+    @property
+    def key(self) -> tuple[str, str, int, int]:
+        return (self.method, self.scene, self.target, self.start)
+
+
+
+def resolve_scene_names(text: str | Iterable[str], dataset_root: str | None = None) -> list[str]:
+    """``a,b`` → names; ``easy|medium|hard`` → that difficulty's benchmark scenes;
+    ``benchmark`` → all 8 (AVD scans with a dataset root, synthetic otherwise)."""
+    items = [s.strip() for s in (text.split(",") if isinstance(text, str) else text)]
+    table = BENCHMARK_SCENES["avd"] if dataset_root else _synthetic_benchmark()
+    out: list[str] = []
+    for item in items:
+        if not item:
+            continue
+        if item == "benchmark":
+            names = [n for d in DIFFICULTIES for n in table[d]]
+        elif item in table:
+            names = list(table[item])
+        else:
+            names = [item]
+        out += [n for n in names if n not in out]
+    if not out:
+        raise AvskitError("no scenes given (--scenes a,b | easy | medium | hard | benchmark)")
+    return out
+
+
+def _synthetic_benchmark() -> dict[str, tuple[str, ...]]:
+    """The synthetic source's own benchmark list (``benchmark: True``), else the constants."""
+    try:
+        from ..registry import get_registry
+
+        listed = get_registry().create("scene_source", "synthetic").list_scenes()
+        table: dict[str, list[str]] = {}
+        for s in listed:
+            if s.get("benchmark") and s.get("difficulty") in DIFFICULTIES:
+                table.setdefault(s["difficulty"], []).append(s["name"])
+        if all(table.get(d) for d in DIFFICULTIES):
+            return {d: tuple(table[d]) for d in DIFFICULTIES}
+    except Exception:  # no synthetic source: the documented names
+        pass
+    return BENCHMARK_SCENES["synthetic"]
+
+
+def _register_plugins(modules: Iterable[str], paths: Iterable[str] = ()) -> None:
+    """Import extra plugin modules and register them (idempotent)."""
+    import importlib
+
+    from ..registry import get_registry
+
+    for p in paths:
+        if p not in sys.path:
+            sys.path.insert(0, p)
+    reg = get_registry()
+    for name in modules:
+        pname = f"module:{name}"
+        if reg.pm.get_plugin(pname) is not None:
+            continue
+        try:
+            module = importlib.import_module(name)
+        except ImportError as exc:
+            raise AvskitError(f"cannot import plugin module {name!r}: {exc}") from None
+        if reg.pm.is_registered(module):  # already registered under another name
+            continue
+        reg.add_plugin(module, pname)
+        bad = [f for f in reg.failures if f.plugin == pname]
+        if bad:
+            raise AvskitError(f"plugin module {name!r} failed to register: {bad[0].error}")
+
+
+def _plugin_paths(modules: Iterable[str]) -> list[str]:
+    """sys.path entries that make ``modules`` importable in a fresh process."""
+    out = []
+    for name in modules:
+        mod = sys.modules.get(name)
+        f = getattr(mod, "__file__", None)
+        if not f:
+            continue
+        p = Path(f).resolve()
+        depth = name.count(".") + (1 if p.name == "__init__.py" else 0)
+        out.append(str(p.parents[depth]))
+    return out
+
+
+def _accepts(kind: str, component: str, option: str) -> bool:
+    import dataclasses
+
+    from ..registry import get_registry
+
+    cls = get_registry().get(kind, component).cls
+    opts = getattr(cls, "Options", None)
+    return opts is not None and dataclasses.is_dataclass(opts) and option in {f.name for f in dataclasses.fields(opts)}
+
+
+def plan_methods(config: EvalConfig) -> list[MethodPlan]:
+    """Resolve method names and distribute options; raises on unknown names/options."""
+    plans: list[MethodPlan] = []
+    labels: set[str] = set()
+    slot_opts = {k: dict(v) for k, v in config.component_options.items()}
+    if config.sims is not None:
+        slot_opts.setdefault("planner", {})["n_sims"] = str(config.sims)
+    used: dict[tuple[str, str], bool] = {(s, o): False for s, opts in slot_opts.items() for o in opts}
+    for name in config.methods:
+        spec = resolve_method(name)
+        if spec.label in labels:
+            continue
+        labels.add(spec.label)
+        options: dict[str, dict[str, Any]] = {}
+        for slot in ("planner", "belief", "termination", "docking"):
+            comp = getattr(spec, slot)
+            for opt, value in slot_opts.get(slot, {}).items():
+                if _accepts(slot, comp, opt):
+                    options.setdefault(slot, {})[opt] = value
+                    used[(slot, opt)] = True
+        if config.detector_options:
+            options["detector"] = dict(config.detector_options)
+        plans.append(MethodPlan(spec.label, spec, config.detector, options))
+    if not plans:
+        raise AvskitError("no methods given (--methods pomp,pomp-be,pomp-pd,pomp-be-pd,random)")
+    unused = [f"{s}.{o}" for (s, o), ok in used.items() if not ok]
+    if unused:
+        raise AvskitError(f"option {unused[0]} is not accepted by the {unused[0].split('.')[0]} "
+                          f"of any method in {', '.join(p.label for p in plans)}")
+    return plans
+
+
+def episode_list(scenes: dict, methods: Iterable[str], seed: int,
+                 max_episodes: int | None = None) -> list[Task]:
+    """The AVDB protocol: every target × each of its start poses, for every method.
+
+    ``max_episodes`` keeps N (target, start) pairs per scene, drawn without replacement
+    by a generator seeded with (seed, scene name), the same pairs for every method.
+    """
+    import numpy as np
+
+    pairs_by_scene: dict[str, list[tuple[int, int]]] = {}
+    for scene in scenes.values():
+        name = scene.name
+        pairs = []
+        for tid in sorted(scene.targets):
+            seen = set()
+            for s in scene.targets[tid].starts:
+                s = int(s)
+                if s not in seen:
+                    seen.add(s)
+                    pairs.append((int(tid), s))
+        if max_episodes is not None and len(pairs) > max_episodes:
+            rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, zlib.crc32(name.encode())])
+            idx = sorted(rng.choice(len(pairs), size=max_episodes, replace=False).tolist())
+            pairs = [pairs[i] for i in idx]
+        pairs_by_scene[name] = pairs
+    tasks = []
+    for name, pairs in pairs_by_scene.items():
+        for tid, s in pairs:
+            es = episode_seed(seed, name, tid, s)
+            for m in methods:
+                tasks.append(Task(m, name, tid, s, es))
+    return tasks
+
+
+
+def _difficulty_from_name(name: str) -> str | None:
+    for table in BENCHMARK_SCENES.values():
+        for d, names in table.items():
+            if name in names:
+                return d
+    low = name.lower()
+    for d in DIFFICULTIES:
+        if d in low:
+            return d
+    return None
