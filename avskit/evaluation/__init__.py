@@ -26,13 +26,14 @@ The package, one job per module:
 * :mod:`.store`: ``episodes.jsonl`` / ``run.json`` reading, repair and writing;
 * :mod:`.executors`: the workers, the local process pool and Ray;
 * :mod:`.progress`: the progress bar;
+* :mod:`.signals`: Ctrl-C held back while results are finalised, kept from starting workers;
 * :mod:`.run`: :func:`run_eval`, which ties them together.
 
 Everything is re-exported here: ``from avskit.evaluation import run_eval`` etc.
 """
 from __future__ import annotations
 
-from .config import EvalConfig, _fingerprint_conflicts, _providers, _versions
+from .config import EvalConfig, _fingerprint_conflicts, _providers, _versions, config_id, config_ids
 from .executors import (THREAD_ENV, EpisodeFailed, WorkerCrashed, _init_pool_worker, _init_ray_worker,
                         _PoolRun, _RayRun, _results_inprocess, _run_task, _scene_blobs, _Worker)
 from .plan import (BENCHMARK_SCENES, DIFFICULTIES, MethodPlan, Task, _accepts, _difficulty_from_name,
@@ -40,12 +41,16 @@ from .plan import (BENCHMARK_SCENES, DIFFICULTIES, MethodPlan, Task, _accepts, _
                    resolve_scene_names)
 from .progress import _progress
 from .run import EvalInterrupted, EvalResult, run_eval
-from .store import (EPISODES_FILE, OUTPUT_FILES, RUN_FILE, JsonlWriter, _json_default, _write_json_atomic,
-                    prepare_output, read_jsonl, record_key, record_line)
+from .signals import interrupts_deferred
+from .store import (EPISODES_FILE, OUTPUT_FILES, RUN_FILE, EpisodesFile, JsonlWriter, ResultsError, _json_default,
+                    _write_json_atomic, check_record, load_run_info, prepare_output, read_episodes, read_jsonl,
+                    record_key, record_line, repair_episodes, writer_lock)
 
 __all__ = [
     "BENCHMARK_SCENES", "DIFFICULTIES", "EPISODES_FILE", "OUTPUT_FILES", "RUN_FILE", "THREAD_ENV",
     "EpisodeFailed", "EvalConfig", "EvalInterrupted", "EvalResult", "JsonlWriter", "MethodPlan", "Task",
     "WorkerCrashed", "episode_list", "plan_methods", "prepare_output", "read_jsonl", "record_key",
     "record_line", "resolve_scene_names", "run_eval",
+    "EpisodesFile", "ResultsError", "check_record", "config_id", "config_ids", "interrupts_deferred",
+    "load_run_info", "read_episodes", "repair_episodes", "writer_lock",
 ]

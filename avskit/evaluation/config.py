@@ -68,7 +68,7 @@ def _providers(plans: list[MethodPlan]) -> dict:
 def _fingerprint_conflicts(old: dict, new: dict) -> list[str]:
     """Differences that make resuming into ``old`` mix configurations."""
     probs = []
-    for k in ("seed", "max_moves", "detector", "dataset_root"):
+    for k in RECORD_DEFINING:
         if old.get(k) != new.get(k):
             probs.append(f"{k} {old.get(k)!r} → {new.get(k)!r}")
     om, nm = old.get("methods", {}), new.get("methods", {})
@@ -76,3 +76,32 @@ def _fingerprint_conflicts(old: dict, new: dict) -> list[str]:
         if om[label].get("components") != nm[label].get("components"):
             probs.append(f"components of {label}")
     return probs
+
+
+#: top-level fingerprint fields that must match for records to be comparable (resume)
+RECORD_DEFINING = ("seed", "max_moves", "detector", "dataset_root")
+
+
+def config_id(fingerprint: dict, method: str) -> str:
+    """A short hash of what determines ``method``'s records in a run with ``fingerprint``:
+    :data:`RECORD_DEFINING` and that method's built components (options included).
+
+    Every record carries it (``config_id``), so a record from another configuration is
+    recognised without run.json; it covers exactly what :func:`_fingerprint_conflicts`
+    compares.
+    """
+    import hashlib
+    import json
+
+    from .store import _json_default
+
+    part = {k: fingerprint.get(k) for k in RECORD_DEFINING}
+    part["components"] = (fingerprint.get("methods", {}).get(method) or {}).get("components")
+    text = json.dumps(part, sort_keys=True, separators=(",", ":"), default=_json_default)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def config_ids(fingerprint: dict) -> dict[str, str]:
+    """method → :func:`config_id` for every method of a fingerprint (run.json ``config``)."""
+    methods = fingerprint.get("methods")
+    return {m: config_id(fingerprint, m) for m in methods} if isinstance(methods, dict) else {}

@@ -15,6 +15,7 @@ from typing import Any, Iterator
 
 from ..errors import AvskitError, MissingExtraError
 from .plan import MethodPlan, Task, _register_plugins
+from .signals import sigint_blocked
 from .store import record_line
 
 class EpisodeFailed(RuntimeError):
@@ -142,9 +143,11 @@ class _PoolRun:
         from concurrent.futures import ProcessPoolExecutor
 
         threads = max(1, (os.cpu_count() or 1) // workers)
-        self.ex = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_init_pool_worker,
-                                      initargs=(payload, _scene_blobs(scenes), threads))
-        self.futures = [self.ex.submit(_run_task, t) for t in tasks]
+        blobs = _scene_blobs(scenes)
+        with sigint_blocked():  # workers are spawned by submit(): no Ctrl-C tracebacks from them
+            self.ex = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
+                                          initializer=_init_pool_worker, initargs=(payload, blobs, threads))
+            self.futures = [self.ex.submit(_run_task, t) for t in tasks]
 
     def __iter__(self):
         from concurrent.futures import as_completed

@@ -1,8 +1,15 @@
-"""Running (or resuming) an evaluation into a results folder: :func:`run_eval`."""
+"""Running (or resuming) an evaluation into a results folder: :func:`run_eval`.
+
+The folder has one writer at a time (:func:`~.store.writer_lock`); every record carries
+its configuration's id (:func:`~.config.config_id`), so a resume never mixes two
+configurations even when run.json is lost; Ctrl-C, SIGTERM, a full disk or a failing
+episode always leave run.json finalised (the run's status, counts and timing).
+"""
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import sys
 import threading
@@ -12,20 +19,29 @@ from pathlib import Path
 from typing import Callable
 
 from ..errors import AvskitError
-from .config import EvalConfig, _fingerprint_conflicts, _providers, _versions
+from .config import EvalConfig, _fingerprint_conflicts, _providers, _versions, config_ids
 from .executors import EpisodeFailed, _PoolRun, _RayRun, _results_inprocess
 from .plan import _difficulty_from_name, _plugin_paths, _register_plugins, episode_list, plan_methods
 from .progress import _progress
-from .store import EPISODES_FILE, RUN_FILE, JsonlWriter, _write_json_atomic, prepare_output, read_jsonl, record_key
+from .signals import interrupts_deferred
+from .store import (CONFIG_FIELD, EPISODES_FILE, FOREIGN, HOLDER_FILE, LOCK_FILE, RUN_FILE, JsonlWriter,
+                    ResultsError, _write_json_atomic, load_run_info, prepare_output, read_episodes,
+                    record_key, repair_episodes, writer_lock)
+
 
 class EvalInterrupted(AvskitError):
-    """Ctrl-C / SIGTERM during an evaluation; finished episodes are on disk."""
+    """Ctrl-C / SIGTERM during an evaluation; finished episodes are on disk.
 
-    def __init__(self, done: int, path: Path) -> None:
-        super().__init__(f"interrupted: {done} episodes of this run saved in {path}; "
-                         "rerun with --resume to finish")
-        self.done, self.path = done, path
+    ``finished``: every planned episode was already done (the interrupt came at the end).
+    """
 
+    def __init__(self, done: int, path: Path, finished: bool = False) -> None:
+        if finished:
+            msg = f"interrupted after the last episode: all {done} episodes of this run are saved in {path}"
+        else:
+            msg = f"interrupted: {done} episodes of this run saved in {path}; rerun with --resume to finish"
+        super().__init__(msg)
+        self.done, self.path, self.finished = done, path, finished
 
 
 @dataclass
@@ -54,15 +70,80 @@ def run_eval(config: EvalConfig, out: str | Path, *, workers: int | None = None,
     """Run (or resume) an evaluation into ``out``; returns counts, timing and all records.
 
     ``workers``: processes (default: all cores); 1 runs in this process. ``ray_address``:
-    ``auto``, ``local`` or a cluster address selects the Ray executor.
+    ``auto``, ``local`` or a cluster address selects the Ray executor. The folder is
+    checked (writable, not in use, no results unless ``resume``/``overwrite``) before any
+    scene is loaded; a folder this call created is removed again if it fails before
+    writing anything.
     """
+    out = Path(out)
+    prepare_output(out, resume, overwrite, check_only=True)  # refuse early, delete nothing yet
+    created = not out.exists()
+    try:
+        with writer_lock(out, command):
+            return _run_locked(config, out, workers=workers, ray_address=ray_address, resume=resume,
+                               overwrite=overwrite, progress=progress, command=command,
+                               on_result=on_result, log=log)
+    except BaseException:
+        if created:
+            _remove_if_unused(out)
+        raise
+
+
+def _remove_if_unused(out: Path) -> None:
+    """Remove a results folder that holds nothing but our lock files."""
+    try:
+        if {p.name for p in out.iterdir()} <= {LOCK_FILE, HOLDER_FILE}:
+            shutil.rmtree(out, ignore_errors=True)
+    except OSError:
+        pass
+
+
+def _check_resume(out: Path, fingerprint: dict, ids: dict[str, str], say) -> tuple[dict, list[dict]]:
+    """The run.json content and the records to keep when resuming into ``out``.
+
+    Refused (one line, :class:`ResultsError`): a run.json of another configuration, records
+    of another configuration, and a damaged run.json unless every record proves it was made
+    with this configuration. The file is repaired (torn end cut, skipped lines moved to
+    ``episodes.jsonl.removed``) and what was skipped is said.
+    """
+    run_info, problem = load_run_info(out)
+    ep_path = out / EPISODES_FILE
+    ef = read_episodes(ep_path, config_ids=ids)
+    how = "use another --out, or --overwrite to start again"
+    if run_info.get("config"):
+        probs = _fingerprint_conflicts(run_info["config"], fingerprint)
+        if probs:
+            raise ResultsError(f"cannot resume {out}: it was run with another configuration "
+                               f"({'; '.join(probs)}); {how}")
+    if ef.count(FOREIGN):
+        raise ResultsError(f"cannot resume {out}: {ef.count(FOREIGN)} record(s) in {ep_path} (first: line "
+                           f"{ef.skipped[FOREIGN][0]}) were made with another configuration; {how}")
+    if problem and ef.records:
+        unproven = [r for r in ef.records if ids.get(r["method"]) is None or CONFIG_FIELD not in r]
+        if unproven:
+            raise ResultsError(f"cannot resume {out}: {problem}, so the configuration of its "
+                               f"{len(ef.records)} records cannot be checked ({len(unproven)} carry no id of "
+                               f"this configuration); restore run.json, or {how}")
+        damaged = out / (RUN_FILE + ".damaged")
+        os.replace(out / RUN_FILE, damaged)
+        say(f"resume: {problem}; every record carries this configuration's id, so run.json is rebuilt "
+            f"(the damaged one is kept as {damaged.name})")
+    elif problem:
+        say(f"resume: {problem}; it is replaced (no records depend on it)")
+    if ef.n_skipped:
+        repair_episodes(ef)
+        moved = ef.n_skipped - ef.count("incomplete last line")
+        say(f"resume: {ef.describe_skipped()}" + (f"; moved to {ep_path.name}.removed" if moved else ""))
+    return run_info, ef.records
+
+
+def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, overwrite, progress,
+                command, on_result, log) -> EvalResult:
     from ..api import load_scene
 
     t0 = time.perf_counter()
     started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-    out = Path(out)
     say = log or (lambda msg: print(msg, file=sys.stderr))
-    prepare_output(out, resume, overwrite, check_only=True)  # refuse early, delete nothing yet
 
     _register_plugins(config.plugins)
     plans = plan_methods(config)
@@ -84,25 +165,14 @@ def run_eval(config: EvalConfig, out: str | Path, *, workers: int | None = None,
         "dataset_root": config.dataset_root, "plugins": list(config.plugins),
         "episodes": len(tasks),
     }
+    ids = config_ids(fingerprint)
     prepare_output(out, resume, overwrite)  # the configuration is valid: now clear/create
     run_path = out / RUN_FILE
     ep_path = out / EPISODES_FILE
     run_info: dict = {}
-    if resume and run_path.exists():
-        try:
-            run_info = json.loads(run_path.read_text())
-        except ValueError:
-            run_info = {}
     records: list[dict] = []
     if resume:
-        if run_info.get("config"):
-            probs = _fingerprint_conflicts(run_info["config"], fingerprint)
-            if probs:
-                raise AvskitError(f"cannot resume {out}: it was run with another configuration "
-                                  f"({'; '.join(probs)}); use another --out or --overwrite")
-        records, dropped = read_jsonl(ep_path, repair=True)
-        if dropped:
-            say(f"resume: dropped {dropped} incomplete line(s) from {ep_path}")
+        run_info, records = _check_resume(out, fingerprint, ids, say)
         # keep methods/scenes of earlier runs in the recorded configuration
         if run_info.get("config"):
             old = run_info["config"]
@@ -112,12 +182,17 @@ def run_eval(config: EvalConfig, out: str | Path, *, workers: int | None = None,
     todo = [t for t in tasks if t.key not in done_keys]
     skipped = len(tasks) - len(todo)
 
+    runs = run_info.get("runs", []) if resume else []
+    for r in runs:  # we hold the writer lock: a run still marked running was killed
+        if r.get("status") == "running":
+            r["status"] = "killed"
     run_info = {
         "avskit_run": 1,
         "config": fingerprint,
+        "config_ids": config_ids(fingerprint),
         "providers": {**run_info.get("providers", {}), **_providers(plans)},
         "versions": _versions(),
-        "runs": run_info.get("runs", []) if resume else [],
+        "runs": runs,
     }
     n_cpu = os.cpu_count() or 1
     n_workers = max(1, min(workers or n_cpu, max(1, len(todo))))
@@ -125,9 +200,6 @@ def run_eval(config: EvalConfig, out: str | Path, *, workers: int | None = None,
                 "backend": "ray" if ray_address else ("inprocess" if n_workers == 1 else "process-pool"),
                 "ray_address": ray_address, "workers": n_workers if not ray_address else workers,
                 "resume": resume, "skipped": skipped, "todo": len(todo), "status": "running"}
-    run_info["runs"].append(this_run)
-    _write_json_atomic(run_path, run_info)
-
     payload = {"plans": plans, "max_moves": config.max_moves, "dataset_root": config.dataset_root,
                "plugins": list(config.plugins), "plugin_paths": _plugin_paths(config.plugins)}
     if skipped:
@@ -146,6 +218,8 @@ def run_eval(config: EvalConfig, out: str | Path, *, workers: int | None = None,
         prev_term = signal.signal(signal.SIGTERM, _on_term)
     ok = False
     try:
+        run_info["runs"].append(this_run)
+        _write_run_json(run_path, run_info)
         if todo:
             if ray_address:
                 runner = _RayRun(todo, payload, scenes, workers, ray_address)
@@ -161,33 +235,57 @@ def run_eval(config: EvalConfig, out: str | Path, *, workers: int | None = None,
                         m, s, tgt, st = res[1]
                         raise EpisodeFailed(f"episode failed (method {m}, scene {s}, target {tgt}, start {st}, "
                                             f"seed {res[3]}): {res[2].splitlines()[0]}", res[2])
-                    writer.write(res[2])
-                    records.append(json.loads(res[2]))
+                    line = _with_config_id(res[2], ids[res[1][0]])
+                    writer.write(line)
+                    records.append(json.loads(line))
                     done += 1
                     advance(res[1][0], res[3])
                     if on_result is not None:
-                        on_result(res[2], res[3])
+                        on_result(line, res[3])
         ok = True
     except KeyboardInterrupt:
         status = "interrupted"
         raise EvalInterrupted(done, ep_path) from None
+    except ResultsError:
+        status = "failed: results not writable"
+        raise
     except BaseException:
         status = "failed"
         raise
     finally:
-        if runner is not None:
+        with interrupts_deferred(reraise=False) as held:  # finalise run.json even under Ctrl-C
+            if runner is not None:
+                try:
+                    runner.close(ok)
+                except Exception:
+                    pass
+            writer.close()
+            now = time.perf_counter()
+            wall, run_s = now - t0, now - t_run
+            this_run.update(status=status, done=done, wall_s=round(wall, 3), setup_s=round(setup_s, 3),
+                            run_s=round(run_s, 3),
+                            episodes_per_s=round(done / run_s, 4) if run_s > 0 else None,
+                            finished_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
             try:
-                runner.close(ok)
-            except Exception:
-                pass
-        writer.close()
+                _write_run_json(run_path, run_info)
+            except ResultsError:
+                if ok:
+                    raise
         if prev_term is not None:
             signal.signal(signal.SIGTERM, prev_term)
-        now = time.perf_counter()
-        wall, run_s = now - t0, now - t_run
-        this_run.update(status=status, done=done, wall_s=round(wall, 3), setup_s=round(setup_s, 3),
-                        run_s=round(run_s, 3),
-                        episodes_per_s=round(done / run_s, 4) if run_s > 0 else None,
-                        finished_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
-        _write_json_atomic(run_path, run_info)
+        if held.interrupted and ok:  # Ctrl-C while finishing: the run is complete and recorded
+            raise EvalInterrupted(done, ep_path, finished=True)
     return EvalResult(out, len(tasks), skipped, done, wall, records, setup_s, run_s)
+
+
+def _with_config_id(line: str, cid: str) -> str:
+    """Append ``"config_id": cid`` to a record's JSON object line (cheaper than re-dumping)."""
+    return f'{line[:-1]},"{CONFIG_FIELD}":"{cid}"}}'
+
+
+def _write_run_json(path: Path, info: dict) -> None:
+    try:
+        _write_json_atomic(path, info)
+    except OSError as exc:
+        raise ResultsError(f"cannot write {path}: {exc.strerror or exc}; the episodes on disk are kept, "
+                           "fix the folder and rerun with --resume") from None

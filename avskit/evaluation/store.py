@@ -8,8 +8,13 @@ from __future__ import annotations
 
 import json
 import os
+import socket
+import sys
 import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Iterator
 
 from ..errors import AvskitError
 
@@ -20,82 +25,205 @@ OUTPUT_FILES = (EPISODES_FILE, RUN_FILE, "summary.md", "summary.csv",
                 "fig_success_by_path_length.png", "fig_errors.png")
 
 
+class ResultsError(AvskitError):
+    """A results folder that cannot be used as it is: in use, unwritable, full, or with
+    records or a run.json that do not belong to this run."""
+
+
 def record_key(d: dict) -> tuple[str, str, int, int]:
     return (str(d["method"]), str(d["scene"]), int(d["target"]), int(d["start"]))
 
 
+#: the fields every episode record must have (type checked) for report and resume to use it
+RECORD_FIELDS: dict[str, type | tuple[type, ...]] = {
+    "method": str, "scene": str, "target": int, "start": int, "success": bool,
+    "path_length": int, "shortest_path_length": int, "error_type": (str, type(None)),
+}
+#: the record field naming the configuration it was produced with (:func:`~.config.config_id`)
+CONFIG_FIELD = "config_id"
 
-def read_jsonl(path: Path, repair: bool = False) -> tuple[list[dict], int]:
-    """Parse ``episodes.jsonl``; return (records, dropped lines).
 
-    A torn last line (no newline or unparseable) is dropped; with ``repair`` the file is
-    cut back to the last complete line (or rewritten without any bad line).
+def check_record(d) -> str | None:
+    """Why ``d`` is not a usable episode record (a short phrase), or None if it is."""
+    if not isinstance(d, dict):
+        return "not a JSON object"
+    for name, typ in RECORD_FIELDS.items():
+        if name not in d:
+            return f"no {name!r}"
+        v = d[name]
+        if not isinstance(v, typ) or (typ is int and isinstance(v, bool)):
+            return f"{name!r} is not {_type_name(typ)}"
+    if CONFIG_FIELD in d and not isinstance(d[CONFIG_FIELD], str):
+        return f"{CONFIG_FIELD!r} is not a string"
+    return None
+
+
+def _type_name(typ) -> str:
+    names = {str: "a string", int: "an integer", bool: "true/false"}
+    if isinstance(typ, tuple):
+        return " or ".join("null" if t is type(None) else names.get(t, t.__name__) for t in typ)
+    return names.get(typ, typ.__name__)
+
+
+@dataclass
+class EpisodesFile:
+    """What :func:`read_episodes` found: one record per key, and every line it skipped."""
+
+    path: Path
+    records: list[dict] = field(default_factory=list)
+    #: reason → 1-based line numbers of the lines skipped for it
+    skipped: dict[str, list[int]] = field(default_factory=dict)
+    #: the file ends in an incomplete line (a kill mid-write, or a full disk)
+    torn_end: bool = False
+    #: byte offset after the last complete line (where a torn end is cut)
+    good_end: int = 0
+
+    @property
+    def n_skipped(self) -> int:
+        return sum(len(v) for v in self.skipped.values())
+
+    def count(self, reason: str) -> int:
+        return len(self.skipped.get(reason, ()))
+
+    def describe_skipped(self) -> str:
+        """``"3 line(s) skipped: 1 duplicate episode (line 7), 2 not JSON (lines 9, 12)"``."""
+        parts = []
+        for reason, lines in self.skipped.items():
+            where = ", ".join(str(n) for n in lines[:3]) + (", ..." if len(lines) > 3 else "")
+            parts.append(f"{len(lines)} {reason} (line{'s' if len(lines) > 1 else ''} {where})")
+        return f"{self.n_skipped} line(s) of {self.path} skipped: " + "; ".join(parts)
+
+
+#: skip reasons (also the words the messages use)
+TORN, NOT_JSON, DUPLICATE, FOREIGN = ("incomplete last line", "not JSON", "duplicate episode",
+                                      "from another configuration")
+
+
+def read_episodes(path: Path, config_ids: dict[str, str] | None = None) -> EpisodesFile:
+    """Read ``episodes.jsonl`` line by line, keeping each episode key once.
+
+    Skipped (and counted by reason): an incomplete last line, lines that are not JSON
+    (binary junk included), records missing a field of :data:`RECORD_FIELDS`, a second
+    record for a key already read, and — with ``config_ids`` (method → the
+    :func:`~.config.config_id` it must carry) — records of those methods made with another
+    configuration. Records without a ``config_id`` (written before it existed) are kept.
     """
     path = Path(path)
+    out = EpisodesFile(path)
     if not path.exists():
-        return [], 0
+        return out
     data = path.read_bytes()
-    records: list[dict] = []
-    good_end = 0
-    bad = 0
-    bad_inside = False
+    seen: set[tuple] = set()
     pos = 0
+    lineno = 0
     while pos < len(data):
+        lineno += 1
         nl = data.find(b"\n", pos)
         end = len(data) if nl < 0 else nl + 1
         chunk = data[pos:end]
-        ok = False
-        if nl >= 0 and chunk.strip():
-            try:
-                d = json.loads(chunk)
-                record_key(d)
-                records.append(d)
-                ok = True
-            except (ValueError, KeyError, TypeError):
-                pass
-        elif nl >= 0:  # blank line: harmless
-            ok = True
-        if ok:
-            if bad:
-                bad_inside = True
-            good_end = end
-        else:
-            bad += 1
         pos = end
-    if repair and bad:
-        if bad_inside:
-            tmp = path.with_suffix(".jsonl.tmp")
-            tmp.write_bytes(b"".join((json.dumps(r, separators=(",", ":")) + "\n").encode() for r in records))
-            os.replace(tmp, path)
-        else:
-            with open(path, "r+b") as f:
-                f.truncate(good_end)
-    return records, bad
+        if nl < 0:
+            out.skipped.setdefault(TORN, []).append(lineno)
+            out.torn_end = True
+            break
+        out.good_end = end
+        if not chunk.strip():
+            continue
+        try:
+            d = json.loads(chunk)
+        except ValueError:  # UnicodeDecodeError included
+            out.skipped.setdefault(NOT_JSON, []).append(lineno)
+            continue
+        why = check_record(d)
+        if why is not None:
+            out.skipped.setdefault(f"record(s) with {why}" if why.startswith("no ") else f"record(s) where {why}",
+                                   []).append(lineno)
+            continue
+        if config_ids and d["method"] in config_ids and d.get(CONFIG_FIELD, config_ids[d["method"]]) != config_ids[d["method"]]:
+            out.skipped.setdefault(FOREIGN, []).append(lineno)
+            continue
+        key = record_key(d)
+        if key in seen:
+            out.skipped.setdefault(DUPLICATE, []).append(lineno)
+            continue
+        seen.add(key)
+        out.records.append(d)
+    return out
+
+
+def read_jsonl(path: Path, repair: bool = False) -> tuple[list[dict], int]:
+    """Parse ``episodes.jsonl``; return (records, skipped lines) (:func:`read_episodes`).
+
+    With ``repair`` a torn last line is cut off; any other skipped line is moved out of the
+    file into ``episodes.jsonl.removed`` (kept for inspection, never read back).
+    """
+    ef = read_episodes(path)
+    if repair:
+        repair_episodes(ef)
+    return ef.records, ef.n_skipped
+
+
+def repair_episodes(ef: EpisodesFile) -> None:
+    """Make the file hold exactly ``ef.records``: cut a torn end; rewrite it (atomically)
+    when lines inside were skipped, appending those lines to ``<file>.removed``."""
+    from ..fileio import atomic_write
+
+    path = ef.path
+    if not ef.n_skipped:
+        return
+    if ef.n_skipped == ef.count(TORN):
+        with open(path, "r+b") as f:
+            f.truncate(ef.good_end)
+        return
+    data = path.read_bytes().split(b"\n")
+    bad = sorted(n for reason, lines in ef.skipped.items() if reason != TORN for n in lines)
+    with open(path.with_name(path.name + ".removed"), "ab") as f:
+        f.write(b"".join(data[n - 1] + b"\n" for n in bad))
+    with atomic_write(path) as tmp:
+        tmp.write_bytes(b"".join((json.dumps(r, separators=(",", ":")) + "\n").encode() for r in ef.records))
 
 
 class JsonlWriter:
-    """Appends one complete line per ``write`` with a single ``os.write`` (O_APPEND)."""
+    """Appends one complete line per ``write`` with a single ``os.write`` (O_APPEND).
+
+    A write that fails part-way (a full disk) is cut back off the file, so that it never
+    ends in a torn line, and raised as a one-line :class:`ResultsError`.
+    """
 
     def __init__(self, path: Path, fsync_every: float = 2.0) -> None:
         self.path = Path(path)
-        self.fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        try:
+            self.fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        except OSError as exc:
+            raise ResultsError(f"cannot write {self.path}: {exc.strerror}") from None
         self.fsync_every = fsync_every
         self._last_sync = time.monotonic()
 
     def write(self, line: str) -> None:
         data = (line + "\n").encode()
-        n = os.write(self.fd, data)
-        while n < len(data):  # short write (rare): finish the line
-            n += os.write(self.fd, data[n:])
-        now = time.monotonic()
-        if now - self._last_sync >= self.fsync_every:
-            os.fsync(self.fd)
-            self._last_sync = now
+        size = os.fstat(self.fd).st_size
+        try:
+            n = os.write(self.fd, data)
+            while n < len(data):  # short write (rare): finish the line
+                n += os.write(self.fd, data[n:])
+            now = time.monotonic()
+            if now - self._last_sync >= self.fsync_every:
+                os.fsync(self.fd)
+                self._last_sync = now
+        except OSError as exc:
+            try:
+                os.ftruncate(self.fd, size)
+            except OSError:
+                pass
+            raise ResultsError(f"cannot write {self.path}: {exc.strerror}; the episodes before this "
+                               "one are saved, free space (or fix the folder) and rerun with --resume") from None
 
     def close(self) -> None:
         if self.fd >= 0:
             try:
                 os.fsync(self.fd)
+            except OSError:
+                pass
             finally:
                 os.close(self.fd)
                 self.fd = -1
@@ -154,20 +282,113 @@ def _write_json_atomic(path: Path, obj: dict) -> None:
         tmp.write_text(json.dumps(obj, indent=2, default=_json_default) + "\n")
 
 
+def _os_reason(exc: OSError) -> str:
+    return exc.strerror or type(exc).__name__
+
+
 def prepare_output(out: Path, resume: bool, overwrite: bool, check_only: bool = False) -> None:
     """Refuse to clobber an existing result unless ``resume`` or ``overwrite``; with
-    ``overwrite`` remove our files (only those, never the directory)."""
+    ``overwrite`` remove our files (only those, never the directory).
+
+    ``check_only`` also refuses, before any work, an ``out`` that cannot be written: under
+    a file, or a folder (or an existing results file in it) without write permission.
+    """
     out = Path(out)
     if out.exists() and not out.is_dir():
-        raise AvskitError(f"--out {out} exists and is not a directory")
+        raise ResultsError(f"--out {out} exists and is not a directory")
+    for parent in out.parents:  # the first existing ancestor must be a writable folder
+        if parent.exists():
+            if not parent.is_dir():
+                raise ResultsError(f"--out {out} cannot be created: {parent} is a file, not a folder")
+            break
     ep = out / EPISODES_FILE
     existing = ep.exists() and ep.stat().st_size > 0  # a run.json alone holds no results
     if existing and not resume and not overwrite:
-        raise AvskitError(f"{out} already holds results; use --resume to continue them or "
-                          "--overwrite to replace them")
+        raise ResultsError(f"{out} already holds results; use --resume to continue them or "
+                           "--overwrite to replace them")
     if check_only:
+        target = out if out.exists() else next((p for p in out.parents if p.exists()), Path("."))
+        if not os.access(target, os.W_OK | os.X_OK):
+            raise ResultsError(f"--out {out} is not writable (no write permission on {target})")
+        for name in (EPISODES_FILE, RUN_FILE):
+            if (out / name).exists() and not os.access(out / name, os.W_OK):
+                raise ResultsError(f"--out {out} is not writable (no write permission on {out / name})")
         return
     if existing and overwrite and not resume:
         for name in OUTPUT_FILES:
             (out / name).unlink(missing_ok=True)
     out.mkdir(parents=True, exist_ok=True)
+
+
+# --------------------------------------------------------------------------- run.json
+def load_run_info(out: Path) -> tuple[dict, str | None]:
+    """``(run.json content, None)``, or ``({}, why it cannot be used)``; ``({}, None)`` if absent.
+
+    A usable run.json is a JSON object whose ``config`` (if present) is an object and whose
+    ``runs`` (if present) is a list of objects.
+    """
+    p = Path(out) / RUN_FILE
+    if not p.exists():
+        return {}, None
+    try:
+        info = json.loads(p.read_bytes())
+    except ValueError as exc:  # truncated, garbled, binary
+        return {}, f"{p} is not valid JSON ({str(exc).split(':')[0]})"
+    except OSError as exc:
+        return {}, f"{p} cannot be read ({_os_reason(exc)})"
+    if not isinstance(info, dict):
+        return {}, f"{p} is not a JSON object"
+    if not isinstance(info.get("config", {}), dict):
+        return {}, f"{p}: 'config' is not an object"
+    runs = info.get("runs", [])
+    if not isinstance(runs, list) or not all(isinstance(r, dict) for r in runs):
+        return {}, f"{p}: 'runs' is not a list of objects"
+    return info, None
+
+
+# --------------------------------------------------------------------------- one writer
+LOCK_FILE = ".avskit.lock"
+#: who holds the lock (pid, host, start time, command), for the second writer's message
+HOLDER_FILE = ".avskit.lock.holder"
+
+
+@contextmanager
+def writer_lock(out: Path, command: list[str] | None = None) -> Iterator[bool]:
+    """Hold the exclusive writer lock of results folder ``out`` (created if needed).
+
+    Yields whether this call created ``out``. A second writer fails at once with a
+    :class:`ResultsError` naming the holder. The lock is an OS file lock (``filelock``), so
+    a killed holder releases it; on a network file system without ``flock`` support two
+    writers are not excluded. Readers (``avskit report``) take no lock.
+    """
+    from filelock import FileLock, Timeout
+
+    out = Path(out)
+    created = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        lock = FileLock(str(out / LOCK_FILE), timeout=0)
+        lock.acquire()
+    except Timeout:
+        try:
+            holder = json.loads((out / HOLDER_FILE).read_text())
+            who = (f"pid {holder.get('pid')} on {holder.get('host')}, started {holder.get('started_utc')}: "
+                   f"{' '.join(holder.get('command') or [])}")
+        except (OSError, ValueError, AttributeError):
+            who = "holder unknown"
+        raise ResultsError(f"{out} is being written by another avskit eval ({who}); wait for it to finish "
+                           "or use another --out") from None
+    except OSError as exc:
+        raise ResultsError(f"cannot write to --out {out}: {_os_reason(exc)}") from None
+    try:
+        try:
+            (out / HOLDER_FILE).write_text(json.dumps({
+                "pid": os.getpid(), "host": socket.gethostname(),
+                "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                "command": command if command is not None else sys.argv}))
+        except OSError as exc:
+            raise ResultsError(f"cannot write to --out {out}: {_os_reason(exc)}") from None
+        yield created
+    finally:
+        (out / HOLDER_FILE).unlink(missing_ok=True)
+        lock.release()
