@@ -16,6 +16,7 @@ counts over classes. Each class also records "frames" (how many frames were run)
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,19 +50,34 @@ def prf(tp: int, fp: int, fn: int) -> tuple[float, float, float]:
 
 
 def load_f1_table(path: str | Path) -> F1Table:
-    """Read a calibration file; :class:`DatasetError` naming the file when it is bad."""
+    """Read a calibration file; :class:`DatasetError` naming the file (and the field) when
+    it is bad: missing, not text, not JSON, or a rate (F1, precision, recall) that is not a
+    finite number in [0, 1]."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise DatasetError(f"calibration file not found: {path}") from None
+    except IsADirectoryError:
+        raise DatasetError(f"calibration file {path} is a folder") from None
+    except UnicodeDecodeError:
+        raise DatasetError(f"calibration file {path} is not a JSON text file (binary content)") from None
     except json.JSONDecodeError as exc:
         raise DatasetError(f"calibration file {path}: malformed JSON at line {exc.lineno} column {exc.colno}") from None
     try:
         per = {int(k): float(v["f1"]) for k, v in data["classes"].items()}
         mean = data.get("mean", {}).get("f1")
+        rates = {f"classes.{k}.{f}": v[f] for k, v in data["classes"].items()
+                 for f in ("f1", "precision", "recall") if f in v}
+        rates.update({f"mean.{f}": data["mean"][f] for f in ("f1", "precision", "recall")
+                      if f in data.get("mean", {})})
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise DatasetError(f"calibration file {path}: expected 'classes' with per-class 'f1' ({exc})") from None
+    for name, v in rates.items():  # NaN or −3 would silently change PD's stopping rule
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and 0.0 <= v <= 1.0
+        if not ok:
+            raise DatasetError(f"calibration file {path}: {name} = {v!r} is not a number in [0, 1]; "
+                               "recalibrate with avskit detectors calibrate")
     return F1Table(per, None if mean is None else float(mean), str(path))
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,11 +44,10 @@ def load_records(path: str | Path) -> list[dict]:
 
 
 def read_run_info(out_dir: str | Path) -> dict:
-    p = Path(out_dir) / "run.json"
-    try:
-        return json.loads(p.read_text()) if p.exists() else {}
-    except ValueError:
-        return {}
+    """run.json of an eval folder; ``{}`` if it is absent or unusable (not a JSON object...)."""
+    from .evaluation import load_run_info
+
+    return load_run_info(Path(out_dir))[0]
 
 
 def difficulties_of(records: Iterable[dict], run_info: dict | None = None) -> dict[str, str]:
@@ -226,6 +224,9 @@ def write_summary(out_dir: str | Path, records: list[dict] | None = None,
     if run_info is None:
         run_info = read_run_info(out_dir)
     table = build_table(records, difficulties_of(records, run_info), method_order(records, run_info))
-    (out_dir / "summary.md").write_text(format_markdown(table, run_info))
-    (out_dir / "summary.csv").write_text(format_csv(table))
+    from .fileio import atomic_write
+
+    for name, text in (("summary.md", format_markdown(table, run_info)), ("summary.csv", format_csv(table))):
+        with atomic_write(out_dir / name) as tmp:  # never half a summary (Ctrl-C, full disk)
+            tmp.write_text(text)
     return table

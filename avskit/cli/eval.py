@@ -114,8 +114,9 @@ def register(app: typer.Typer) -> None:
                 dataset_root=root, plugins=tuple(plugin))
             result = run_eval(config, out, workers=workers, ray_address=ray, resume=resume,
                               overwrite=overwrite, progress=progress, command=["avskit"] + sys.argv[1:])
-        except EvalInterrupted as exc:
-            typer.echo(str(exc), err=True)
+        except EvalInterrupted as exc:  # the summary of what is on disk, then one line
+            _report_after_interrupt(out)
+            typer.echo(str(exc) + ("; summary written" if (out / "summary.md").exists() else ""), err=True)
             raise typer.Exit(130)
         except WorkerCrashed as exc:
             typer.echo(f"error: {exc}", err=True)
@@ -130,11 +131,24 @@ def register(app: typer.Typer) -> None:
         except KeyboardInterrupt:
             typer.echo(f"interrupted; rerun with --resume to finish {out}", err=True)
             raise typer.Exit(130)
+        except OSError as exc:  # a full disk or an unwritable folder met outside the results store
+            _fail_os(exc)
         typer.echo(f"done: {result.done} episodes in {_fmt_time(result.run_s)} "
                    f"({result.episodes_per_s:.2f} episodes/s); wall time {_fmt_time(result.wall_s)} "
                    f"including {_fmt_time(result.setup_s)} setup (scenes, components)"
                    + (f"; {result.skipped} were already done" if result.skipped else ""), err=True)
-        _report(out, plots, as_json, result.records)
+        try:
+            _report(out, plots, as_json, result.records)
+        except KeyboardInterrupt:
+            _report_after_interrupt(out)
+            typer.echo(f"interrupted while writing the report; all episodes are saved in {out}"
+                       + ("; summary written (avskit report rebuilds the figures)"
+                          if (out / "summary.md").exists() else ""), err=True)
+            raise typer.Exit(130)
+        except AvskitError as exc:
+            _fail(exc)
+        except OSError as exc:
+            _fail_os(exc)
 
     @app.command("report")
     def report_cmd(
@@ -149,6 +163,8 @@ def register(app: typer.Typer) -> None:
             _report(outdir, plots, as_json, None)
         except AvskitError as exc:
             _fail(exc)
+        except OSError as exc:
+            _fail_os(exc)
 
     @app.command("viz")
     def viz_cmd(
@@ -196,21 +212,68 @@ def register(app: typer.Typer) -> None:
         except AvskitError as exc:
             _fail(exc)
             return
+        except OSError as exc:  # --out not writable
+            _fail_os(exc)
+            return
         r = res.record
         typer.echo(f"{'success' if r.success else 'failure (' + str(r.error_type) + ')'} in {r.path_length} moves "
                    f"(shortest {r.shortest_path_length}); {len(res.frames)} frames in {out}"
                    + (f", {res.gif.name}" if res.gif else ""), err=True)
 
 
+def _fail_os(exc: OSError) -> None:
+    """A file-system error the user can fix (permissions, full disk, a file in the way): one line."""
+    import errno
+
+    if exc.errno not in (errno.EACCES, errno.EPERM, errno.ENOSPC, errno.EROFS, errno.ENOTDIR, errno.EEXIST,
+                         errno.EISDIR, errno.EDQUOT, errno.ENOENT):
+        raise exc
+    where = f" {exc.filename}" if exc.filename else ""
+    typer.echo(f"error: cannot write{where}: {exc.strerror or exc}", err=True)
+    raise typer.Exit(int(ExitCode.USAGE))
+
+
+def _load_for_report(out: Path, quiet: bool = False) -> tuple[list, dict]:
+    """Records of ``out`` (each episode once, only this run's configuration) and run.json;
+    says on stderr what was skipped and why, and when run.json is unusable."""
+    from ..evaluation import config_ids, load_run_info, read_episodes
+
+    info, problem = load_run_info(out)
+    if problem and not quiet:
+        typer.echo(f"warning: {problem}; the summary is written without the recorded configuration", err=True)
+    ef = read_episodes(out / "episodes.jsonl", config_ids=config_ids(info.get("config") or {}))
+    if ef.n_skipped and not quiet:
+        typer.echo(f"warning: {ef.describe_skipped()}; {len(ef.records)} episodes counted", err=True)
+    return ef.records, info
+
+
+def _report_after_interrupt(out: Path) -> None:
+    """After Ctrl-C: summary.md/.csv of the episodes on disk (no figures), quietly and
+    without being interrupted again; never raises."""
+    from ..evaluation import interrupts_deferred
+    from ..results import write_summary
+
+    try:
+        with interrupts_deferred(reraise=False):
+            records, info = _load_for_report(out, quiet=True)
+            if records:
+                write_summary(out, records, info)
+    except Exception:  # the interrupt message matters more than the summary
+        pass
+
+
 def _report(out: Path, plots: bool, as_json: bool, records) -> None:
-    from ..results import load_records, read_run_info, write_summary
+    from ..results import write_summary
 
     if records is None:
-        records = load_records(out / "episodes.jsonl")
+        records, info = _load_for_report(out)
+    else:  # just written by eval: already one per key
+        from ..evaluation import load_run_info
+
+        info = load_run_info(out)[0]
     if not records:
         typer.echo(f"no finished episodes in {out}", err=True)
         return
-    info = read_run_info(out)
     table = write_summary(out, records, info)
     written = [out / "summary.md", out / "summary.csv"]
     if plots:

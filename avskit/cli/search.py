@@ -109,6 +109,9 @@ def search(
 
     opts = _component_options(planner_opt, belief_opt, termination_opt, docking_opt, detector_opt,
                               sims, calibration)
+    from ..evaluation.plan import check_input_files
+
+    check_input_files(opts)  # a bad calibration file: one line now, not inside the first episode
     spec, comps = build_components(method, detector=detector, belief=belief, termination=termination,
                                    docking=docking, planner=planner, options=opts)
     sc = load_scene(scene, dataset_root)

@@ -43,7 +43,7 @@ from .progress import _progress
 from .run import EvalInterrupted, EvalResult, run_eval
 from .signals import interrupts_deferred
 from .store import (EPISODES_FILE, OUTPUT_FILES, RUN_FILE, EpisodesFile, JsonlWriter, ResultsError, _json_default,
-                    _write_json_atomic, check_record, load_run_info, prepare_output, read_episodes, read_jsonl,
+                    _write_json_atomic, check_record, check_writable, load_run_info, prepare_output, read_episodes, read_jsonl,
                     record_key, record_line, repair_episodes, writer_lock)
 
 __all__ = [
@@ -52,5 +52,5 @@ __all__ = [
     "WorkerCrashed", "episode_list", "plan_methods", "prepare_output", "read_jsonl", "record_key",
     "record_line", "resolve_scene_names", "run_eval",
     "EpisodesFile", "ResultsError", "check_record", "config_id", "config_ids", "interrupts_deferred",
-    "load_run_info", "read_episodes", "repair_episodes", "writer_lock",
+    "check_writable", "load_run_info", "read_episodes", "repair_episodes", "writer_lock",
 ]

@@ -155,6 +155,21 @@ def _accepts(kind: str, component: str, option: str) -> bool:
     return opts is not None and dataclasses.is_dataclass(opts) and option in {f.name for f in dataclasses.fields(opts)}
 
 
+def check_input_files(options: dict[str, dict[str, Any]]) -> None:
+    """Validate the input files named in component options before any episode runs.
+
+    Components read some files lazily (the ``prob`` termination reads its ``calibration``
+    file at each episode's reset), so a bad file would otherwise surface inside the first
+    episode, as a component failure. Raises the loader's one-line :class:`AvskitError`.
+    """
+    for slot_opts in options.values():
+        path = (slot_opts or {}).get("calibration")
+        if path:
+            from ..calibration import load_f1_table
+
+            load_f1_table(path)
+
+
 def plan_methods(config: EvalConfig) -> list[MethodPlan]:
     """Resolve method names and distribute options; raises on unknown names/options."""
     plans: list[MethodPlan] = []
@@ -177,6 +192,7 @@ def plan_methods(config: EvalConfig) -> list[MethodPlan]:
                     used[(slot, opt)] = True
         if config.detector_options:
             options["detector"] = dict(config.detector_options)
+        check_input_files(options)
         plans.append(MethodPlan(spec.label, spec, config.detector, options))
     if not plans:
         raise AvskitError("no methods given (--methods pomp,pomp-be,pomp-pd,pomp-be-pd,random)")

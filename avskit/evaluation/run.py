@@ -25,7 +25,7 @@ from .plan import _difficulty_from_name, _plugin_paths, _register_plugins, episo
 from .progress import _progress
 from .signals import interrupts_deferred
 from .store import (CONFIG_FIELD, EPISODES_FILE, FOREIGN, HOLDER_FILE, LOCK_FILE, RUN_FILE, JsonlWriter,
-                    ResultsError, _write_json_atomic, load_run_info, prepare_output, read_episodes,
+                    ResultsError, _write_json_atomic, check_writable, load_run_info, prepare_output, read_episodes,
                     record_key, repair_episodes, writer_lock)
 
 
@@ -76,10 +76,11 @@ def run_eval(config: EvalConfig, out: str | Path, *, workers: int | None = None,
     writing anything.
     """
     out = Path(out)
-    prepare_output(out, resume, overwrite, check_only=True)  # refuse early, delete nothing yet
+    check_writable(out)  # refuse early, before any work
     created = not out.exists()
     try:
-        with writer_lock(out, command):
+        with writer_lock(out, command):  # a second writer stops here, naming this one
+            prepare_output(out, resume, overwrite, check_only=True)  # delete nothing yet
             return _run_locked(config, out, workers=workers, ray_address=ray_address, resume=resume,
                                overwrite=overwrite, progress=progress, command=command,
                                on_result=on_result, log=log)

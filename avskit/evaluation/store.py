@@ -286,13 +286,9 @@ def _os_reason(exc: OSError) -> str:
     return exc.strerror or type(exc).__name__
 
 
-def prepare_output(out: Path, resume: bool, overwrite: bool, check_only: bool = False) -> None:
-    """Refuse to clobber an existing result unless ``resume`` or ``overwrite``; with
-    ``overwrite`` remove our files (only those, never the directory).
-
-    ``check_only`` also refuses, before any work, an ``out`` that cannot be written: under
-    a file, or a folder (or an existing results file in it) without write permission.
-    """
+def check_writable(out: Path) -> None:
+    """Refuse, before any work, an ``out`` that cannot be written: a file, under a file, or
+    a folder (or an existing results file in it) without write permission."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise ResultsError(f"--out {out} exists and is not a directory")
@@ -301,18 +297,26 @@ def prepare_output(out: Path, resume: bool, overwrite: bool, check_only: bool = 
             if not parent.is_dir():
                 raise ResultsError(f"--out {out} cannot be created: {parent} is a file, not a folder")
             break
+    target = out if out.exists() else next((p for p in out.parents if p.exists()), Path("."))
+    if not os.access(target, os.W_OK | os.X_OK):
+        raise ResultsError(f"--out {out} is not writable (no write permission on {target})")
+    for name in (EPISODES_FILE, RUN_FILE):
+        if (out / name).exists() and not os.access(out / name, os.W_OK):
+            raise ResultsError(f"--out {out} is not writable (no write permission on {out / name})")
+
+
+def prepare_output(out: Path, resume: bool, overwrite: bool, check_only: bool = False) -> None:
+    """Refuse to clobber an existing result unless ``resume`` or ``overwrite``; with
+    ``overwrite`` remove our files (only those, never the directory). ``check_only``
+    refuses without changing anything (and checks that ``out`` is writable)."""
+    out = Path(out)
+    check_writable(out)
     ep = out / EPISODES_FILE
     existing = ep.exists() and ep.stat().st_size > 0  # a run.json alone holds no results
     if existing and not resume and not overwrite:
         raise ResultsError(f"{out} already holds results; use --resume to continue them or "
                            "--overwrite to replace them")
     if check_only:
-        target = out if out.exists() else next((p for p in out.parents if p.exists()), Path("."))
-        if not os.access(target, os.W_OK | os.X_OK):
-            raise ResultsError(f"--out {out} is not writable (no write permission on {target})")
-        for name in (EPISODES_FILE, RUN_FILE):
-            if (out / name).exists() and not os.access(out / name, os.W_OK):
-                raise ResultsError(f"--out {out} is not writable (no write permission on {out / name})")
         return
     if existing and overwrite and not resume:
         for name in OUTPUT_FILES:
