@@ -297,6 +297,19 @@ def write_submissions(out_dir: str | Path, records: Iterable[Mapping],
     return written
 
 
+def write_results_submissions(out_dir: str | Path, records: list[Mapping], run_info: Mapping | None = None) -> list[Path]:
+    """The ``submission_<method>.json`` files of an eval results folder (``avskit eval`` /
+    ``avskit report``): scene image names from the run's dataset root (``run.json``) or the
+    built-in scenes. Submission files of methods no longer in ``records`` are removed, so the
+    folder never mixes runs."""
+    root = ((run_info or {}).get("config") or {}).get("dataset_root")
+    written = write_submissions(out_dir, records, scene_image_names(root))
+    for old in Path(out_dir).glob(f"{SUBMISSION_PREFIX}*.json"):
+        if old not in written:
+            old.unlink(missing_ok=True)
+    return written
+
+
 def scene_image_names(dataset_root: str | Path | None = None) -> Callable[[str], list[str]]:
     """``names_of(scene)`` for :func:`write_submissions`: a folder under ``dataset_root`` gives
     its sorted ``annotations.json`` keys (the AVD loader's pose order, read without building
@@ -339,4 +352,4 @@ def load_scenes_for_scoring(names: Iterable[str], dataset_root: str | Path | Non
 __all__ = ["ACTION_IDS", "AVDBScene", "PathScore", "ScoreReport", "SubmissionError", "read_avdb_scene",
            "avdb_scene_from", "replay", "load_submission", "score_submission", "summary", "closest_ratio",
            "score_table", "submission_from_records", "write_submissions", "submission_path",
-           "scene_image_names", "load_scenes_for_scoring", "image_names"]
+           "scene_image_names", "load_scenes_for_scoring", "image_names", "write_results_submissions"]

@@ -276,6 +276,12 @@ def _report(out: Path, plots: bool, as_json: bool, records) -> None:
         return
     table = write_summary(out, records, info)
     written = [out / "summary.md", out / "summary.csv"]
+    try:  # the AVDB scorer's input, one file per method (avskit score reads it)
+        from ..avdb import write_results_submissions
+
+        written += write_results_submissions(out, records, info)
+    except AvskitError as exc:
+        typer.echo(f"warning: no AVDB submission files: {exc}", err=True)
     if plots:
         from ..plots import write_figures
 
