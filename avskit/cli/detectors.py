@@ -49,6 +49,9 @@ def calibrate(
     iou: float = typer.Option(0.5, help="IoU for a true positive."),
     score_threshold: float = typer.Option(0.9, help="Score threshold (the paper's 0.9)."),
     json_out: bool = typer.Option(False, "--json", help="Also print the calibration JSON on stdout."),
+    coco: Optional[str] = typer.Option(None, "--coco", metavar="DIR",
+                                       help="Also write the detections and ground truth in COCO format into DIR and "
+                                            "report COCO AP / AP50 (needs pip install \"avskit[coco]\")."),
 ) -> None:
     """Run a detector over scenes' frames, match its boxes to GT (IoU ≥ 0.5, score ≥ 0.9) per
     target class and write TP/FP/FN, precision, recall and F1 per class."""
@@ -56,6 +59,12 @@ def calibrate(
     from ..registry import get_registry, parse_option_pairs
 
     det = get_registry().create("detector", detector, parse_option_pairs(option))
+    if coco is not None:  # fail before the detector runs, not after
+        from ..coco import DetectionRecorder, require_pycocotools
+
+        require_pycocotools()
+        _check_dir(coco)
+        det = DetectionRecorder(det)
     names = _scene_names(scenes)
     console = _console()
     console.print(f"loading {len(names)} scene(s) …")
@@ -75,8 +84,25 @@ def calibrate(
     path = write_calibration(data, out)
     print_table(data, console)
     console.print(f"wrote {path}")
+    if coco is not None:
+        from ..coco import write_coco
+
+        ev = write_coco(coco, det.queries)
+        console.print(f"COCO AP {ev['AP']:.3f}, AP50 {ev['AP50']:.3f} (IoU 0.50:0.95 / 0.50, every score; "
+                      f"{ev['images']} queries, {ev['ground_truth']} GT boxes, {ev['detections']} detections); "
+                      f"wrote {coco}/ground_truth.json, detections.json, coco_eval.json", highlight=False)
     if json_out:
         sys.stdout.write(json.dumps(data) + "\n")
+
+
+def _check_dir(path: str) -> None:
+    """Create ``path`` or fail with one line (before any work)."""
+    from pathlib import Path
+
+    try:
+        Path(path).mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise AvskitError(f"--coco: cannot create {path}: {exc.strerror or exc}") from None
 
 
 def print_table(data: dict, console) -> None:
