@@ -218,3 +218,52 @@ def test_plain_avd_folder_estimates_camera_height(tmp_path, scene):
     assert abs(s2.camera.mount_height - scene.camera.mount_height) < 0.03
     assert s2.name == "plain" and s2.difficulty is None
     assert sorted(s2.targets) == sorted(scene.targets)
+
+
+def test_boxes_in_image_pixels_and_their_full_resolution_copy(tmp_path, scene):
+    """annotations.json has the written image's pixels; the loader gets the Scene's boxes back
+    from avskit_full_boxes.json, and scales the annotated ones when that file is gone or stale."""
+    from avskit_scenes.avd import FULL_BOXES_FILE
+    from avskit_scenes.frames import full_to_image_boxes, image_to_full_boxes
+
+    sd = write_scene(scene, tmp_path / "Home_960_1", image_size=(160, 90))
+    ann = json.loads((sd / "annotations.json").read_text())
+    names = sorted(ann)
+    assert names[0].startswith("09601") and len(names) == scene.n
+    for i, nm in enumerate(names):
+        expect = full_to_image_boxes(scene.gt_boxes[i], (1920, 1080), (160, 90))
+        assert ann[nm]["bounding_boxes"] == expect.tolist()
+        assert all(0 <= b[0] <= b[2] < 160 and 0 <= b[1] <= b[3] < 90 for b in ann[nm]["bounding_boxes"])
+    back = load_scene_folder(sd)
+    assert back.meta["boxes"] == FULL_BOXES_FILE
+    assert all(np.array_equal(a, b) for a, b in zip(back.gt_boxes, scene.gt_boxes))
+
+    # edited annotations (another tool moved one box): the stale copy is ignored
+    i = next(i for i, b in enumerate(scene.gt_boxes) if len(b))
+    ann[names[i]]["bounding_boxes"][0][0] += 1
+    (sd / "annotations.json").write_text(json.dumps(ann))
+    back = load_scene_folder(sd)
+    assert back.meta["boxes"].startswith("scaled") and "ignored" in back.meta["boxes"]
+    assert back.gt_boxes[i].tolist() == image_to_full_boxes(np.array(ann[names[i]]["bounding_boxes"]),
+                                                            (160, 90), (1920, 1080)).tolist()
+    (sd / FULL_BOXES_FILE).unlink()
+    assert load_scene_folder(sd).meta["boxes"] == "scaled"
+
+
+def test_folders_of_the_older_writer_keep_their_boxes(tmp_path, scene):
+    """A folder written before boxes followed the image (boxes at 1920×1080, no box_pixels
+    entry in avskit_scene.json) loads as it did: the benchmark cache holds such folders."""
+    from avskit_scenes.avd import FULL_BOXES_FILE, META_FILE
+
+    sd = write_scene(scene, tmp_path / "old", image_size=(160, 90))
+    ann = json.loads((sd / "annotations.json").read_text())
+    for i, nm in enumerate(sorted(ann)):
+        ann[nm]["bounding_boxes"] = np.asarray(scene.gt_boxes[i]).reshape(-1, 6).tolist()
+    (sd / "annotations.json").write_text(json.dumps(ann))
+    meta = json.loads((sd / META_FILE).read_text())
+    del meta["box_pixels"]
+    (sd / META_FILE).write_text(json.dumps(meta))
+    (sd / FULL_BOXES_FILE).unlink()
+    back = load_scene_folder(sd)
+    assert back.meta["boxes"].startswith("legacy")
+    assert all(np.array_equal(a, b) for a, b in zip(back.gt_boxes, scene.gt_boxes))
