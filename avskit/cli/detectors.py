@@ -90,7 +90,7 @@ def calibrate(
         ev = write_coco(coco, det.queries)
         console.print(f"COCO AP {ev['AP']:.3f}, AP50 {ev['AP50']:.3f} (IoU 0.50:0.95 / 0.50, every score; "
                       f"{ev['images']} queries, {ev['ground_truth']} GT boxes, {ev['detections']} detections); "
-                      f"wrote {coco}/ground_truth.json, detections.json, coco_eval.json", highlight=False)
+                      f"wrote {coco.rstrip('/')}/ground_truth.json, detections.json, coco_eval.json", highlight=False)
     if json_out:
         sys.stdout.write(json.dumps(data) + "\n")
 
