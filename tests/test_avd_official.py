@@ -101,3 +101,14 @@ def test_boxes_are_in_the_written_pixels(tmp_path):
     assert pairs
     for b320, b160 in pairs:
         assert np.all(np.abs(b320 / 320.0 - b160 / 160.0) <= 1.0 / 160 + 1e-9)
+
+
+def test_scenes_generate_picks_a_stable_free_folder(tmp_path):
+    from avskit.cli.scenes import default_folder
+
+    assert default_folder(tmp_path / "new", "easy-3") == "Home_920_1"
+    (tmp_path / "Home_920_1").mkdir()
+    (tmp_path / "Home_920_1" / "avskit_scene.json").write_text(json.dumps({"name": "easy-3"}))
+    (tmp_path / "Home_921_1").mkdir()  # someone else's folder, no metadata
+    assert default_folder(tmp_path, "easy-3") == "Home_920_1"  # the same scene: its folder again
+    assert default_folder(tmp_path, "hard-3") == "Home_922_1"
