@@ -5,7 +5,9 @@
   (first digit 0 → Home, else Office; digits 2–4 the house, digit 5 the scan);
 * it reads ``annotations[name]["bounding_boxes"]`` and crops ``img[ymin:ymax, xmin:xmax]``
   directly, so boxes must lie in the image's own pixels;
-* a movement pointer is an image name of the same scene, or ``""``.
+* a movement pointer is an image name of the same scene, or ``""``;
+* its visualiser reads ``image_structs.mat`` records by position (``[3]`` world_pos,
+  ``[4]`` direction) and ``scale`` as ``m["scale"][0][0]``.
 """
 from __future__ import annotations
 
@@ -59,6 +61,15 @@ def check_official_conventions(root: Path, scene: str) -> int:
             assert names and all(n in ann for n in names), (fname, tid)
     for tid, starts in json.loads((avdb / "shortest_path_lengths.json").read_text()).items():
         assert all(s in ann and len(v) == 2 for s, v in starts.items())
+    # the official visualiser indexes image_structs records by position: [3] world_pos, [4] direction
+    import scipy.io
+
+    m = scipy.io.loadmat(str(root / scene / "image_structs.mat"))
+    structs = m["image_structs"][0]
+    assert sorted(str(c[0][0]) for c in structs) == [p.name for p in images]
+    for c in structs:
+        assert c[3].shape == (3, 1) and c[4].shape == (3, 1) and np.isclose(np.linalg.norm(c[4]), 1.0)
+    assert np.isfinite(float(m["scale"][0][0]))
     present = (root / scene / "present_instance_names.txt").read_text()
     assert present and present.endswith("\n")  # the AVD tools strip each line's last character
     return n_boxes
