@@ -156,3 +156,32 @@ def test_in_memory_scene_gives_the_same_scorer_view(root):
     start = next(iter(files.shortest[next(iter(files.shortest))]))
     assert replay(files, start, []) == start
     assert replay(files, start, [2] * 12) == start  # twelve 30° turns: back where it started
+
+
+def test_shortest_paths_on_a_builtin_scene_score_perfectly(tmp_path, monkeypatch):
+    """Without --dataset-root, scene names are built-in scenes; their shortest paths score
+    SR 1, SPL 1, shortest/length 1, and APL = the mean shortest length."""
+    import numpy as np
+
+    from avskit.api import load_scene
+
+    monkeypatch.setenv("AVSKIT_CACHE", str(tmp_path / "cache"))
+    scene = load_scene("easy")
+    sub, lengths = {}, []
+    for tid, t in scene.targets.items():
+        d = scene.distances_to(t.destinations)
+        for s in t.starts:
+            pose, acts = int(s), []
+            while d[pose] > 0:  # step to a neighbour one move closer
+                a = next(a for a in range(4) if scene.next_pose[pose, a] >= 0 and d[scene.next_pose[pose, a]] == d[pose] - 1)
+                acts.append(a)
+                pose = int(scene.next_pose[pose, a])
+            sub.setdefault("easy", {}).setdefault(str(tid), {})[scene.image_names[int(s)]] = acts
+            lengths.append(len(acts))
+    p = tmp_path / "paths.json"
+    p.write_text(json.dumps(sub))
+    r = runner.invoke(app, ["score", str(p), "--json"])
+    assert r.exit_code == 0, r.output
+    row = json.loads(r.stdout)["rows"][-1]
+    assert row["n"] == len(lengths) and row["sr"] == 1.0 and row["spl"] == 1.0 and row["avdb_nearest"] == 1.0
+    assert math.isclose(row["apl"], float(np.mean(lengths)))
