@@ -285,7 +285,8 @@ def calibrate(detector, scenes, *, max_frames: int | None = None, seed: int = 0,
 
     For each scene and each of its targets, the detector is reset (rng from
     ``(seed, scene index, instance id)``) and run on every frame — or on ``max_frames``
-    frames drawn uniformly (:func:`sample_frames`). Its boxes are matched to that
+    frames drawn uniformly per scene (:func:`sample_frames`, rng from ``(seed, scene
+    index)``; the same frames for every target of the scene). Its boxes are matched to that
     instance's GT boxes (TP/FP/FN, precision, recall, F1 at IoU ≥ ``iou_threshold`` and
     score ≥ ``score_threshold``), and the episode runner's observation of the frame is
     recorded (:func:`observe_frames`): PD's recall, false-positive rate per frame,
@@ -302,9 +303,11 @@ def calibrate(detector, scenes, *, max_frames: int | None = None, seed: int = 0,
     rows: dict[int, list[FrameObs]] = {}
     repeats = []
     for si, scene in enumerate(scenes):
+        # one uniform sample of frames per scene, shared by its targets (a detector that
+        # caches per-frame work, like tdid's backbone features, then computes it once)
+        frames = sample_frames(scene, -1, max_frames, np.random.default_rng([seed, si]))
         for tid, target in sorted(scene.targets.items()):
             rng = np.random.default_rng([seed, si, tid])
-            frames = sample_frames(scene, tid, max_frames, rng)
             detector.reset(scene, target, rng)
             obs, c = observe_frames(detector, scene, target, frames, score_threshold=thr,
                                     iou_threshold=iou_threshold, on_frame=on_frame)

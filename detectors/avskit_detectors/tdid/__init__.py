@@ -9,6 +9,7 @@ checkpoint=random`` gives random weights of ``-o backbone=small|full``.
 from __future__ import annotations
 
 import json
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -75,6 +76,9 @@ class TDIDDetector(Detector):
         #: keep detections in the on-disk cache shared by all processes (tdid/cache.py);
         #: results are bit-identical with and without it
         cache: bool = True
+        #: frames whose backbone features are kept in memory (they do not depend on the
+        #: target: another target's query of the same frame skips the backbone); 0 = off
+        feature_frames: int = 512
 
     def __init__(self, options=None) -> None:
         super().__init__(options)
@@ -99,6 +103,7 @@ class TDIDDetector(Detector):
             self.model, core.views_tensor(views, self.model.config)))
         self._core = core
         self._cache = self._make_cache(torch) if o.cache else None
+        self._feature_lru: OrderedDict = OrderedDict()
 
     def _make_cache(self, torch):
         import hashlib
@@ -130,19 +135,34 @@ class TDIDDetector(Detector):
     def reset(self, scene, target, rng) -> None:
         self._views.get(scene, target)
 
+    def _frame_features(self, scene, pose: int):
+        """(frame shape, backbone features) of one frame, from a small in-memory LRU."""
+        key = (id(scene), pose)
+        hit = self._feature_lru.get(key)
+        if hit is not None and hit[0] is scene:
+            self._feature_lru.move_to_end(key)
+            return hit[1], hit[2]
+        bgr = scene.frames.bgr(pose)
+        value = (scene, bgr.shape[:2], self._core.frame_features(self.model, bgr))
+        if self.options.feature_frames > 0:
+            self._feature_lru[key] = value
+            while len(self._feature_lru) > self.options.feature_frames:
+                self._feature_lru.popitem(last=False)
+        return value[1], value[2]
+
     def detect(self, scene, pose, target):
         hit = self._cache.get(scene, pose, target.instance_id) if self._cache is not None else None
         if hit is not None:
             boxes, scores, shape = hit
         else:
             emb = self._views.get(scene, target)
-            bgr = scene.frames.bgr(int(pose))
-            shape = bgr.shape
-            boxes, scores = self._core.detect_boxes(self.model, bgr, None, emb=emb, min_score=self.options.min_score,
+            shape, feats = self._frame_features(scene, int(pose))
+            boxes, scores = self._core.detect_boxes(self.model, None, None, emb=emb, features=feats,
+                                                    min_score=self.options.min_score,
                                                     nms_iou=self.options.nms_iou,
                                                     max_detections=self.options.max_detections)
             if self._cache is not None:
-                self._cache.put(scene, pose, target.instance_id, boxes, scores, shape[:2])
+                self._cache.put(scene, pose, target.instance_id, boxes, scores, shape)
         sx, sy = scene.camera.width / shape[1], scene.camera.height / shape[0]
         return [Detection((float(b[0] * sx), float(b[1] * sy), float(b[2] * sx), float(b[3] * sy)), float(s),
                           target.instance_id) for b, s in zip(boxes, scores)]

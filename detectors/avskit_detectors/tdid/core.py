@@ -64,23 +64,31 @@ def target_embedding(model: TDID, views: torch.Tensor) -> torch.Tensor:
 
 
 @torch.no_grad()
-def detect_boxes(model: TDID, bgr: np.ndarray, views: torch.Tensor | None, *, min_score: float = 0.05,
-                 nms_iou: float = 0.3, max_detections: int = 20,
-                 emb: torch.Tensor | None = None) -> tuple[np.ndarray, np.ndarray]:
+def frame_features(model: TDID, bgr: np.ndarray) -> tuple[torch.Tensor, float, tuple[int, int]]:
+    """The frame's backbone features (the same for every target), the resize factor and the
+    network input's (h, w)."""
+    img, s = resize_frame(bgr, model.config["image_width"])
+    return model.features(normalise(img)[None]), s, img.shape[:2]
+
+
+@torch.no_grad()
+def detect_boxes(model: TDID, bgr: np.ndarray | None, views: torch.Tensor | None, *, min_score: float = 0.05,
+                 nms_iou: float = 0.3, max_detections: int = 20, emb: torch.Tensor | None = None,
+                 features: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Boxes (n, 4) in ``bgr``'s pixels and target scores (n,), best first.
 
     ``emb`` (1, T, C): the target embedding from :func:`target_embedding` (the same for
-    every frame), else computed from ``views``."""
+    every frame), else computed from ``views``; ``features``: :func:`frame_features` of the
+    frame (the same for every target), else computed from ``bgr``. Precomputed or not, the
+    arithmetic is the same, so are the results."""
     cfg = model.config
-    img, s = resize_frame(bgr, cfg["image_width"])
-    x = normalise(img)[None]
-    cls, box = model(x, None if emb is not None else views[None], emb=emb)
+    fs, s, (h, w) = features if features is not None else frame_features(model, bgr)
+    cls, box = model(None, None if emb is not None else views[None], emb=emb, fs=fs)
     hf, wf = model._feat_shape
     anchors = model.anchors(hf, wf)
     prob = torch.softmax(cls[0], dim=1)[:, 1]
     top = torch.argsort(prob, descending=True)[: cfg["pre_nms"]]
     boxes = decode(anchors[top], box[0][top])
-    h, w = img.shape[:2]
     boxes[:, 0::2] = boxes[:, 0::2].clamp(0, w - 1)
     boxes[:, 1::2] = boxes[:, 1::2].clamp(0, h - 1)
     scores = prob[top]

@@ -126,13 +126,15 @@ class TDID(nn.Module):
         f = self.features(views.flatten(0, 1))
         return f.amax(dim=(2, 3)).view(b, t, -1)
 
-    def forward(self, image: torch.Tensor, views: torch.Tensor | None,
-                emb: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, image: torch.Tensor | None, views: torch.Tensor | None,
+                emb: torch.Tensor | None = None, fs: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Logits (B, Hf·Wf·A, 2) and deltas (B, Hf·Wf·A, 4), anchors ordered (y, x, a).
 
         ``emb``: the targets' embeddings (:meth:`embed_targets`) when already computed (they
-        do not depend on the image), else computed from ``views``."""
-        fs = self.features(image)
+        do not depend on the image), else computed from ``views``; ``fs``: the image's
+        backbone features when already computed (they do not depend on the target)."""
+        if fs is None:
+            fs = self.features(image)
         if emb is None:
             emb = self.embed_targets(views)
         t = emb.shape[1]
