@@ -1,13 +1,29 @@
 """The public Python API: scenes and components by name, episodes, metrics.
 
-The CLI is a thin layer over these functions::
+The CLI is a thin layer over these functions (this example runs as a doctest)::
 
-    import avskit
-    scene = avskit.load_scene("easy")
-    comps = avskit.build_components("pomp-be-pd", detector="gt")
-    rec = avskit.run_episode(scene, target=scene.targets[next(iter(scene.targets))],
-                             start=0, components=comps, seed=1)
-    print(avskit.summarise([rec]))
+    >>> import avskit
+    >>> scene = avskit.load_scene("easy")
+    >>> spec, comps = avskit.build_components("pomp-be-pd", detector="gt",
+    ...                                       options={"planner": {"n_sims": 64}})
+    >>> target = next(iter(scene.targets.values()))
+    >>> start = int(target.starts[0])
+    >>> rec = avskit.run_episode(scene, target, start, comps, method=spec.label,
+    ...                          seed=avskit.episode_seed(0, scene.name, target.instance_id, start))
+    >>> rec.method, rec.path_length == len(rec.poses) - 1
+    ('pomp-be-pd', True)
+    >>> avskit.summarise([rec]).n
+    1
+
+Any single component, by kind and name, with options checked like the CLI's::
+
+    >>> det = avskit.create_component("detector", "sim", precision=0.8, recall=0.5)
+    >>> det.options.precision
+    0.8
+    >>> avskit.create_component("belief", "explore", n_particles=10.7)
+    Traceback (most recent call last):
+    ...
+    avskit.errors.OptionError: option explore.n_particles must be int, got 10.7 (float)
 """
 from __future__ import annotations
 
@@ -45,24 +61,45 @@ def load_scene(name: str, dataset_root: str | None = None, source: str | None = 
                       " (AVD scenes need --dataset-root)")
 
 
+#: the slots of a method, as keys of ``build_components(options=...)``
+SLOTS = ("planner", "belief", "termination", "docking", "detector")
+
+
+def create_component(kind: str, name: str, /, **options: Any):
+    """A new component of ``kind`` (``planner``, ``belief``, ``termination``, ``docking``,
+    ``detector``, ``scene_source``) named ``name`` (or ``DIST:NAME`` when two plugins
+    provide it), its options given as keyword arguments.
+
+    Options are checked as on the command line: an unknown name, a wrong type (``True``
+    for a float, ``10.7`` for an int) or a bad value raises
+    :class:`~avskit.errors.OptionError`; an unknown component raises
+    :class:`~avskit.errors.UnknownComponentError`. Strings are converted like
+    ``-o NAME=VALUE``.
+    """
+    return get_registry().create(kind, name, options)
+
+
 def build_components(method: str | MethodSpec = DEFAULT_METHOD, *, detector: str = "gt",
                      belief: str | None = None, termination: str | None = None,
                      docking: str | None = None, planner: str | None = None,
-                     options: dict[str, dict[str, Any]] | None = None) -> tuple[MethodSpec, Components]:
+                     options: dict[str, dict[str, Any]] | None = None,
+                     labels: dict[str, dict[str, str]] | None = None) -> tuple[MethodSpec, Components]:
     """Instantiate a method's components; any part overrides the preset's.
 
     ``options`` maps a slot (``planner``, ``belief``, ``termination``, ``docking``,
-    ``detector``) to that component's options.
+    ``detector``) to that component's options (strings or typed values, checked as in
+    :func:`create_component`); an unknown slot is an error. ``labels`` maps a slot to
+    {option: what the user typed}, so that errors name the CLI flag (``--sims``).
     """
     spec = resolve_method(method) if isinstance(method, str) else method
     spec = spec.with_overrides(belief=belief, termination=termination, docking=docking, planner=planner)
     reg = get_registry()
-    opts = options or {}
-    comps = Components(
-        planner=reg.create("planner", spec.planner, opts.get("planner")),
-        belief=reg.create("belief", spec.belief, opts.get("belief")),
-        termination=reg.create("termination", spec.termination, opts.get("termination")),
-        docking=reg.create("docking", spec.docking, opts.get("docking")),
-        detector=reg.create("detector", detector, opts.get("detector")),
-    )
-    return spec, comps
+    opts = dict(options or {})
+    bad = [k for k in opts if k not in SLOTS]
+    if bad:
+        raise AvskitError(f"unknown slot {bad[0]!r} in options; slots: {', '.join(SLOTS)}")
+    labels = labels or {}
+    names = {"planner": spec.planner, "belief": spec.belief, "termination": spec.termination,
+             "docking": spec.docking, "detector": detector}
+    built = {slot: reg.create(slot, names[slot], opts.get(slot), labels=labels.get(slot)) for slot in SLOTS}
+    return spec, Components(**built)

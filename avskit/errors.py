@@ -1,7 +1,14 @@
-"""Errors a user can cause (bad names, bad files, bad options).
+"""Errors and the process exit codes of the ``avskit`` command.
 
-The CLI turns every :class:`AvskitError` into one line on stderr and exit code 2;
-anything else is a bug and exits 3.
+Three kinds of failure, three exit codes (:class:`ExitCode`, documented in the README):
+
+* :class:`AvskitError` — the user's input is wrong (a bad name, file, option value):
+  one line on stderr, exit 2;
+* :class:`ComponentError` — a plugin component (planner, belief, detector, ...) raised or
+  returned something that breaks its interface contract: one line naming the component,
+  its kind, its distribution and what it returned, exit 4; the episodes finished before
+  it are kept;
+* anything else is a bug in avskit itself: a traceback, exit 3.
 """
 from __future__ import annotations
 
@@ -12,9 +19,14 @@ class ExitCode(enum.IntEnum):
     """Process exit codes, modelled on pytest's."""
 
     OK = 0
+    #: reserved (pytest's "tests failed"); no avskit command exits with it today
     FAILURES = 1
+    #: a user error (:class:`AvskitError`)
     USAGE = 2
+    #: a bug in avskit (an unexpected exception, printed with its traceback)
     INTERNAL = 3
+    #: a plugin component broke its contract (:class:`ComponentError`)
+    COMPONENT = 4
 
 
 class AvskitError(Exception):
@@ -46,3 +58,24 @@ class CheckpointError(AvskitError):
 
 class MissingExtraError(AvskitError):
     """A component that needs an optional extra (``pip install avskit[...]``)."""
+
+
+class AmbiguousComponentError(UnknownComponentError):
+    """A component name that more than one plugin registered: the user must choose one."""
+
+
+class ComponentError(Exception):
+    """A component raised, or returned something its interface forbids (exit code 4).
+
+    Not an :class:`AvskitError`: the user's input may be fine, the plugin is at fault.
+    The message names the component (``kind``, ``name``, ``distribution``) and what it did.
+    """
+
+    def __init__(self, kind: str, name: str, distribution: str, problem: str, where: str = "") -> None:
+        self.kind, self.name, self.distribution, self.problem, self.where = kind, name, distribution, problem, where
+        text = f"{kind} {name!r} (from {distribution}) {problem}"
+        super().__init__(f"{where}: {text}" if where else text)
+
+    def at(self, where: str) -> "ComponentError":
+        """The same error, located (``episode 3 of 5 (scene easy, target 1, start 7)``)."""
+        return ComponentError(self.kind, self.name, self.distribution, self.problem, where)

@@ -24,12 +24,13 @@ Example::
     def register_belief_updaters(register):
         register(MyBelief)
 
-All hooks are called once, when the registry loads (lazily, on first use). None is
+The ``register_*`` hooks are called once, when the registry loads (lazily, on first
+use); :func:`register_commands` once, when the ``avskit`` command starts. None is
 ``firstresult``; return values are ignored.
 """
 from __future__ import annotations
 
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import pluggy
 
@@ -39,6 +40,9 @@ hookspec = pluggy.HookspecMarker(PROJECT)
 hookimpl = pluggy.HookimplMarker(PROJECT)
 
 Register = Callable[[type], None]
+
+if TYPE_CHECKING:
+    import typer
 
 
 @hookspec
@@ -86,6 +90,26 @@ def register_planners(register: Register) -> None:
     """Register :class:`~avskit.interfaces.Planner` classes (belief → next action).
 
     :param register: call with each Planner subclass.
+    """
+
+
+@hookspec
+def register_commands(cli: "typer.Typer") -> None:
+    """Add subcommands to the ``avskit`` command line (like datasette's and llm's hook).
+
+    :param cli: the root Typer app. Add a command with ``@cli.command()``, a group with
+        ``cli.add_typer(...)``; :func:`avskit.cli.command_group` returns an existing group
+        (``detectors``, ``scenes``) to add a subcommand to. Import heavy modules inside
+        the command functions, so that ``avskit --help`` stays instant.
+
+    Example::
+
+        @hookimpl
+        def register_commands(cli):
+            @cli.command()
+            def hello(name: str = "world"):
+                "Say hello."
+                print(f"hello {name}")
     """
 
 

@@ -6,12 +6,20 @@ The hot path (POMCP) reads ``next_pose`` directly; this module is for Dijkstra/B
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import dijkstra
 
 
-def adjacency(next_pose: np.ndarray) -> sp.csr_matrix:
+def dijkstra(*args, **kwargs):
+    """scipy's Dijkstra, imported on first use (importing scipy.sparse takes ~0.3 s, and
+    the docking plugins import this module when they register)."""
+    from scipy.sparse.csgraph import dijkstra as _dijkstra
+
+    return _dijkstra(*args, **kwargs)
+
+
+def adjacency(next_pose: np.ndarray) -> "sp.csr_matrix":
     """Unit-weight directed adjacency i → next_pose[i, a] (self-loops and −1 dropped)."""
+    import scipy.sparse as sp
+
     n = next_pose.shape[0]
     src = np.repeat(np.arange(n), next_pose.shape[1])
     dst = next_pose.reshape(-1)

@@ -5,6 +5,17 @@ loaded lazily on the first lookup. ``AVSKIT_LOAD_PLUGINS=a,b`` loads only those 
 points (an empty value loads none); ``AVSKIT_BLOCK_PLUGINS=a,b`` skips some;
 ``AVSKIT_TRACE_PLUGINS=1`` prints every registration to stderr. A plugin that fails to
 import or to register is recorded (name, distribution, error) and skipped.
+
+Registration rules (the result never depends on the order entry points are found in):
+
+* every discovered entry point gets a :class:`PluginInfo` row (``avskit plugins``) saying
+  what it registered or why it registered nothing (blocked, import failed, no
+  ``@hookimpl`` functions, ...);
+* two distributions with an entry point of the same name are both loaded, each under
+  the qualified plugin name ``DIST:ENTRYPOINT`` (blocking the bare name blocks both);
+* a component name registered by two plugins is *ambiguous*: asking for the bare name is
+  an error naming both providers; ``DIST:NAME`` (or ``PLUGIN:NAME``) picks one, and
+  ``AVSKIT_BLOCK_PLUGINS`` removes the unwanted one. A built-in is never replaced silently.
 """
 from __future__ import annotations
 
@@ -13,21 +24,26 @@ import difflib
 import importlib.metadata as md
 import os
 import sys
+import types
 import typing
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import pluggy
 
 from . import hookspecs
-from .errors import AvskitError, OptionError, UnknownComponentError
+from .errors import AmbiguousComponentError, AvskitError, OptionError, UnknownComponentError
 from .interfaces import COMPONENT_KINDS, Component
 
 KIND_LABELS = {
     "scene_source": "scene source", "detector": "detector", "belief": "belief",
     "termination": "termination", "docking": "docking", "planner": "planner",
 }
+
+#: how a user error about an unknown kind reads
+_KINDS_TEXT = ", ".join(KIND_LABELS)
 
 
 @dataclass(frozen=True)
@@ -40,6 +56,15 @@ class Entry:
     plugin: str
     distribution: str
     version: str
+
+    @property
+    def qualified(self) -> str:
+        """``DIST:NAME``: selects this entry when the bare name is ambiguous."""
+        return f"{self.distribution}:{self.name}"
+
+    def provenance(self) -> dict:
+        """Who provided the component, for result files."""
+        return {"plugin": self.plugin, "distribution": self.distribution, "version": self.version}
 
 
 @dataclass(frozen=True)
@@ -54,45 +79,113 @@ class Failure:
 
 
 @dataclass
+class PluginInfo:
+    """One discovered entry point (or in-process plugin) and what became of it.
+
+    ``status`` is ``loaded``, ``blocked``, ``not selected`` (``AVSKIT_LOAD_PLUGINS``),
+    ``failed`` or ``empty`` (loaded, but registered nothing); ``note`` says why.
+    """
+
+    plugin: str
+    entry_point: str
+    target: str
+    distribution: str
+    version: str
+    status: str = "loaded"
+    note: str = ""
+    components: list[str] = field(default_factory=list)  # "belief explore", ...
+    hooks: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class OptionInfo:
+    """One component option as ``avskit plugins`` shows it."""
+
+    name: str
+    type: str
+    default: Any
+    help: str
+
+
+@dataclass
 class Registry:
     """Components by kind and name; build one with :func:`get_registry`."""
 
     pm: pluggy.PluginManager = field(default_factory=lambda: _new_manager())
-    entries: dict[str, dict[str, Entry]] = field(default_factory=lambda: {k: {} for k in COMPONENT_KINDS})
+    #: kind → name → every entry registered under that name (more than one: ambiguous)
+    by_name: dict[str, dict[str, list[Entry]]] = field(default_factory=lambda: {k: {} for k in COMPONENT_KINDS})
     failures: list[Failure] = field(default_factory=list)
+    plugins: dict[str, PluginInfo] = field(default_factory=dict)
     _plugin_dist: dict[str, tuple[str, str]] = field(default_factory=dict)
 
     # -- loading -----------------------------------------------------------------------
     def load_entry_points(self, group: str = hookspecs.PROJECT) -> None:
+        """Load every entry point of ``group`` (respecting the AVSKIT_*_PLUGINS variables)."""
         only = os.environ.get("AVSKIT_LOAD_PLUGINS")
         allowed = None if only is None else {s.strip() for s in only.split(",") if s.strip()}
         blocked = {s.strip() for s in os.environ.get("AVSKIT_BLOCK_PLUGINS", "").split(",") if s.strip()}
-        for ep in sorted(md.entry_points(group=group), key=lambda e: e.name):
+        seen: set[tuple[str, str, str]] = set()
+        eps = []
+        for ep in md.entry_points(group=group):
             dist = ep.dist.name if ep.dist is not None else "?"
             version = ep.dist.version if ep.dist is not None else "?"
-            if (allowed is not None and ep.name not in allowed) or ep.name in blocked:
+            if (dist, ep.name, ep.value) in seen:  # one distribution found twice on sys.path
                 continue
-            if ep.name in self._plugin_dist:
+            seen.add((dist, ep.name, ep.value))
+            eps.append((ep, dist, version))
+        eps.sort(key=lambda t: (t[0].name, t[1], t[0].value))
+        uses = Counter(ep.name for ep, _, _ in eps)
+        for ep, dist, version in eps:
+            shared = uses[ep.name] > 1
+            pname = f"{dist}:{ep.name}" if shared else ep.name
+            info = PluginInfo(pname, ep.name, ep.value, dist, version)
+            if shared:
+                others = sorted(d for e, d, _ in eps if e.name == ep.name and d != dist)
+                info.note = (f"entry point name {ep.name!r} is also used by {', '.join(others)}; "
+                             f"loaded as {pname!r}. ")
+            if (allowed is not None and not {ep.name, pname} & allowed):
+                info.status, info.note = "not selected", info.note + "not in AVSKIT_LOAD_PLUGINS"
+                self.plugins[pname] = info
+                continue
+            if {ep.name, pname} & blocked:
+                info.status, info.note = "blocked", info.note + "blocked by AVSKIT_BLOCK_PLUGINS"
+                self.plugins[pname] = info
+                continue
+            if pname in self._plugin_dist:  # registered in-process under this name already
                 continue
             try:
                 module = ep.load()
             except Exception as exc:  # a broken plugin must not break the others
-                self.failures.append(Failure(ep.name, dist, f"import failed: {type(exc).__name__}: {exc}"))
+                error = f"import failed: {type(exc).__name__}: {exc}"
+                self.failures.append(Failure(pname, dist, error))
+                info.status, info.note = "failed", info.note + error
+                self.plugins[pname] = info
                 continue
-            self.add_plugin(module, ep.name, dist, version)
+            self.add_plugin(module, pname, dist, version, info=info)
 
     def add_plugin(self, plugin: Any, name: str, distribution: str = "(in-process)",
-                   version: str = "") -> None:
+                   version: str = "", info: PluginInfo | None = None) -> None:
         """Register a plugin object (module or instance with hookimpls) and collect its components."""
+        if info is None:
+            info = PluginInfo(name, name, getattr(plugin, "__name__", type(plugin).__name__), distribution, version)
+        self.plugins[name] = info
         try:
             self.pm.register(plugin, name=name)
             self.pm.check_pending()
         except Exception as exc:
             if self.pm.is_registered(plugin):
                 self.pm.unregister(plugin)
-            self.failures.append(Failure(name, distribution, f"registration failed: {exc}"))
+            error = f"registration failed: {exc}"
+            self.failures.append(Failure(name, distribution, error))
+            info.status, info.note = "failed", info.note + error
             return
         self._plugin_dist[name] = (distribution, version)
+        info.hooks = sorted(c.name for c in (self.pm.get_hookcallers(plugin) or []))
+        if not info.hooks:
+            info.status = "empty"
+            info.note += ("no hook implementations: mark the register_* functions with "
+                          "@avskit.hookspecs.hookimpl")
+            return
         for hook_name, kind in hookspecs.HOOK_KINDS.items():
             for impl in getattr(self.pm.hook, hook_name).get_hookimpls():
                 if impl.plugin is not plugin:
@@ -100,8 +193,12 @@ class Registry:
                 try:
                     impl.function(register=self._registrar(kind, name, distribution, version))
                 except Exception as exc:
-                    self.failures.append(Failure(name, distribution, f"{hook_name} raised "
-                                                 f"{type(exc).__name__}: {exc}", kind))
+                    error = f"{hook_name} raised {type(exc).__name__}: {exc}"
+                    self.failures.append(Failure(name, distribution, error, kind))
+                    info.status, info.note = "failed", info.note + error
+        if not info.components and info.hooks != ["register_commands"] and info.status == "loaded":
+            info.status = "empty"
+            info.note += "its hooks registered no component"
 
     def remove_plugin(self, name: str) -> None:
         """Unregister a plugin and every component it provided (tests use this in ``finally``)."""
@@ -109,8 +206,12 @@ class Registry:
         if plugin is not None:
             self.pm.unregister(plugin)
         self._plugin_dist.pop(name, None)
-        for kind in self.entries:
-            self.entries[kind] = {n: e for n, e in self.entries[kind].items() if e.plugin != name}
+        self.plugins.pop(name, None)
+        for kind, table in self.by_name.items():
+            for cname in list(table):
+                table[cname] = [e for e in table[cname] if e.plugin != name]
+                if not table[cname]:
+                    del table[cname]
         self.failures = [f for f in self.failures if f.plugin != name]
 
     def _registrar(self, kind: str, plugin: str, dist: str, version: str):
@@ -123,31 +224,88 @@ class Registry:
                 problem = f"{cls!r} is not a subclass of {base.__name__}"
             elif not cname or not isinstance(cname, str):
                 problem = f"{cls.__name__} has no name"
-            elif cname in self.entries[kind]:
-                other = self.entries[kind][cname]
-                problem = (f"duplicate {KIND_LABELS[kind]} name {cname!r} "
-                           f"(already provided by {other.plugin} from {other.distribution})")
+            elif ":" in cname or "+" in cname or "," in cname:
+                problem = f"{KIND_LABELS[kind]} name {cname!r} may not contain ':', '+' or ','"
+            elif any(e.plugin == plugin for e in self.by_name[kind].get(cname, [])):
+                problem = f"{plugin} registers {KIND_LABELS[kind]} {cname!r} twice"
             if problem:
                 self.failures.append(Failure(plugin, dist, problem, kind, str(cname)))
                 return
-            self.entries[kind][cname] = Entry(kind, cname, cls, plugin, dist, version)
+            self.by_name[kind].setdefault(cname, []).append(Entry(kind, cname, cls, plugin, dist, version))
+            if plugin in self.plugins:
+                self.plugins[plugin].components.append(f"{KIND_LABELS[kind]} {cname}")
             if os.environ.get("AVSKIT_TRACE_PLUGINS"):
                 print(f"avskit: {plugin} registered {KIND_LABELS[kind]} {cname!r}", file=sys.stderr)
 
         return register
 
+    # -- commands ----------------------------------------------------------------------
+    def register_commands(self, cli: Any) -> None:
+        """Let every plugin add CLI commands to ``cli`` (the root Typer app).
+
+        A plugin whose ``register_commands`` raises is recorded as failed; the others
+        and the core commands keep working.
+        """
+        for impl in self.pm.hook.register_commands.get_hookimpls():
+            name = self.pm.get_name(impl.plugin) or "?"
+            try:
+                impl.function(cli=cli)
+            except Exception as exc:
+                dist = self._plugin_dist.get(name, ("?", ""))[0]
+                error = f"register_commands raised {type(exc).__name__}: {exc}"
+                self.failures.append(Failure(name, dist, error))
+                if name in self.plugins:
+                    self.plugins[name].status = "failed"
+                    self.plugins[name].note += error
+
     # -- lookup ------------------------------------------------------------------------
+    def _check_kind(self, kind: str) -> None:
+        if kind not in COMPONENT_KINDS:
+            close = difflib.get_close_matches(kind, list(COMPONENT_KINDS), n=1)
+            hint = f" Did you mean {close[0]}?" if close else ""
+            raise AvskitError(f"unknown component kind {kind!r}; kinds: {_KINDS_TEXT}.{hint}")
+
     def names(self, kind: str) -> list[str]:
-        return sorted(self.entries[kind])
+        """Every component name of ``kind`` (ambiguous ones included, unqualified)."""
+        self._check_kind(kind)
+        return sorted(self.by_name[kind])
+
+    def all_entries(self, kind: str) -> list[Entry]:
+        """Every registered entry of ``kind``, sorted by name then distribution."""
+        self._check_kind(kind)
+        return sorted((e for es in self.by_name[kind].values() for e in es),
+                      key=lambda e: (e.name, e.distribution, e.plugin))
 
     def get(self, kind: str, name: str) -> Entry:
-        """The entry for ``name``; :class:`UnknownComponentError` listing the known names."""
-        table = self.entries[kind]
-        if name in table:
-            return table[name]
+        """The entry for ``name`` (or ``DIST:NAME`` / ``PLUGIN:NAME``).
+
+        :class:`UnknownComponentError` lists the known names;
+        :class:`AmbiguousComponentError` names every provider of an ambiguous name.
+        """
+        self._check_kind(kind)
         label = KIND_LABELS[kind]
+        table = self.by_name[kind]
+        qualifier, sep, bare = name.rpartition(":")
+        if sep and bare in table:
+            picked = [e for e in table[bare] if qualifier in (e.distribution, e.plugin)]
+            if len(picked) == 1:
+                return picked[0]
+            providers = ", ".join(e.qualified for e in table[bare])
+            raise UnknownComponentError(f"no {label} {bare!r} from {qualifier!r}; it is provided by {providers}")
+        if name in table:
+            found = table[name]
+            if len(found) == 1:
+                return found[0]
+            providers = "; ".join(f"{e.plugin} from {e.distribution} {e.version}".strip() for e in found)
+            choices = " or ".join(self.qualified_name(e) for e in found)
+            blockers = " or ".join(f"AVSKIT_BLOCK_PLUGINS={e.plugin}" for e in found
+                                   if not e.distribution.startswith("("))
+            raise AmbiguousComponentError(
+                f"{label} {name!r} is registered by {len(found)} plugins ({providers}); avskit will not "
+                f"pick one: choose it by its qualified name, {choices}"
+                + (f", or block the unwanted plugin ({blockers})" if blockers else ""))
         known = ", ".join(sorted(table)) or "(none)"
-        close = difflib.get_close_matches(name, list(table), n=3)
+        close = difflib.get_close_matches(bare, list(table), n=3)
         hint = f" Did you mean {', '.join(close)}?" if close else ""
         failed = [f for f in self.failures if f.name == name or (not f.name and f.kind in ("", kind))]
         extra = ""
@@ -155,10 +313,32 @@ class Registry:
             extra = " Plugins that failed to load: " + "; ".join(f"{f.plugin} ({f.error})" for f in failed)
         raise UnknownComponentError(f"unknown {label} {name!r}; known {label}s: {known}.{hint}{extra}")
 
-    def create(self, kind: str, name: str, options: dict[str, Any] | None = None) -> Component:
-        """Instantiate ``name`` with options given as a dict of strings or typed values."""
+    def qualified_name(self, entry: Entry) -> str:
+        """``DIST:NAME``, or ``PLUGIN:NAME`` where the distribution does not tell the
+        providers of ``entry.name`` apart (in-process plugins, one distribution twice)."""
+        same = [e for e in self.by_name[entry.kind].get(entry.name, []) if e.distribution == entry.distribution]
+        if entry.distribution.startswith("(") or len(same) > 1:
+            return f"{entry.plugin}:{entry.name}"
+        return entry.qualified
+
+    def entry_of(self, component: Any) -> Entry | None:
+        """The entry whose class is ``type(component)`` (None for an unregistered class)."""
+        cls = component if isinstance(component, type) else type(component)
+        for es in (t for table in self.by_name.values() for t in table.values()):
+            for e in es:
+                if e.cls is cls:
+                    return e
+        return None
+
+    def create(self, kind: str, name: str, options: Mapping[str, Any] | None = None,
+               labels: Mapping[str, str] | None = None) -> Component:
+        """Instantiate ``name`` with options given as strings (the CLI) or typed values.
+
+        ``labels`` maps an option name to what the user typed for it (``--sims``), so
+        that an error names the flag and not only the option.
+        """
         entry = self.get(kind, name)
-        opts = parse_options(entry.cls, options or {})
+        opts = parse_options(entry.cls, dict(options or {}), labels=labels, kind=KIND_LABELS[kind])
         return entry.cls(opts)
 
 
@@ -168,55 +348,175 @@ def _new_manager() -> pluggy.PluginManager:
     return pm
 
 
-def _convert(value: Any, typ: Any, label: str) -> Any:
-    if not isinstance(value, str):
-        return value
+def _type_name(typ: Any) -> str:
+    """``int``, ``float | None``, ``tuple[int, ...]``: how ``avskit plugins`` shows a type."""
+    if isinstance(typ, type) and not typing.get_args(typ):
+        return typ.__name__
+    return str(typ).replace("typing.", "").replace("NoneType", "None")
+
+
+def _is_union(typ: Any) -> bool:
+    return typing.get_origin(typ) in (typing.Union, types.UnionType)
+
+
+def check_option(value: Any, typ: Any, label: str) -> Any:
+    """``value`` as an option of type ``typ``, or :class:`OptionError`.
+
+    The one place where option values are checked, for the CLI (strings, converted) and
+    the Python API (typed values, checked: ``True`` is not a float, ``10.7`` not an int,
+    an int is a float). Types other than bool/int/float/str/Path/Optional/tuple/list are
+    passed through.
+    """
+    def bad(what: str) -> OptionError:
+        return OptionError(f"option {label} must be {_type_name(typ)}, got {what}")
+
+    if _is_union(typ):
+        args = typing.get_args(typ)
+        if value is None or (isinstance(value, str) and value.lower() in ("none", "null", "")):
+            if type(None) in args:
+                return None
+            if value is None:
+                raise bad("None")
+        for a in (a for a in args if a is not type(None)):
+            try:
+                return check_option(value, a, label)
+            except OptionError:
+                continue
+        raise bad(repr(value))
     origin = typing.get_origin(typ)
-    args = [a for a in typing.get_args(typ) if a is not type(None)]
-    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)) and args:
-        if value.lower() in ("none", "null", ""):
-            return None
-        return _convert(value, args[0], label)
-    try:
-        if typ is bool:
+    if typ is bool:
+        if isinstance(value, (bool, _np_bool())):
+            return bool(value)
+        if isinstance(value, str):
             low = value.lower()
             if low in ("1", "true", "yes", "on"):
                 return True
             if low in ("0", "false", "no", "off"):
                 return False
-            raise ValueError(value)
-        if typ is int:
-            return int(value)
-        if typ is float:
-            return float(value)
-        if typ is Path:
+        raise bad(repr(value))
+    if typ is int:
+        if isinstance(value, str):
+            try:
+                return int(value)
+            except ValueError:
+                raise OptionError(f"option {label}: cannot read {value!r} as int") from None
+        if isinstance(value, bool) or not _is_integer(value):
+            raise bad(f"{value!r} ({type(value).__name__})")
+        return int(value)
+    if typ is float:
+        if isinstance(value, str):
+            try:
+                return float(value)
+            except ValueError:
+                raise OptionError(f"option {label}: cannot read {value!r} as float") from None
+        if isinstance(value, bool) or not (_is_integer(value) or _is_real(value)):
+            raise bad(f"{value!r} ({type(value).__name__})")
+        return float(value)
+    if typ is str:
+        if isinstance(value, str):
+            return value
+        if isinstance(value, os.PathLike):
+            return os.fspath(value)
+        raise bad(f"{value!r} ({type(value).__name__})")
+    if typ is Path:
+        if isinstance(value, (str, os.PathLike)):
             return Path(value)
-        if origin in (tuple, list):
-            inner = args[0] if args else str
-            return tuple(_convert(v, inner, label) for v in value.split(",") if v)
-    except ValueError:
-        raise OptionError(f"option {label}: cannot read {value!r} as {getattr(typ, '__name__', typ)}") from None
+        raise bad(f"{value!r} ({type(value).__name__})")
+    if origin in (tuple, list):
+        args = [a for a in typing.get_args(typ) if a is not Ellipsis]
+        inner = args[0] if args else str
+        items = [v for v in value.split(",") if v] if isinstance(value, str) else value
+        if not isinstance(items, (list, tuple)):
+            raise bad(f"{value!r} ({type(value).__name__})")
+        out = [check_option(v, inner, label) for v in items]
+        return tuple(out) if origin is tuple else out
     return value
 
 
-def parse_options(cls: type, values: dict[str, Any]) -> Any:
-    """Build ``cls.Options`` from ``values`` (strings from ``-o NAME=VALUE`` are converted)."""
+def _np_bool():
+    import numpy as np
+
+    return np.bool_
+
+
+def _is_integer(v: Any) -> bool:
+    import numbers
+
+    return isinstance(v, numbers.Integral)
+
+
+def _is_real(v: Any) -> bool:
+    import numbers
+
+    return isinstance(v, numbers.Real)
+
+
+def option_infos(cls: type) -> list[OptionInfo]:
+    """The options of a component class: name, type, default, one line of help.
+
+    Help is the field's ``metadata["help"]`` (``dataclasses.field(default=...,
+    metadata={"help": "..."})``); missing help is an empty string.
+    """
+    opt_cls = getattr(cls, "Options", None)
+    if opt_cls is None or not dataclasses.is_dataclass(opt_cls):
+        return []
+    try:
+        hints = typing.get_type_hints(opt_cls)
+    except Exception:  # an annotation that does not resolve: show it as written
+        hints = {}
+    out = []
+    for f in dataclasses.fields(opt_cls):
+        if not f.init or f.name.startswith("_"):
+            continue
+        if f.default is not dataclasses.MISSING:
+            default = f.default
+        elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+            default = f.default_factory()  # type: ignore[misc]
+        else:
+            default = None
+        typ = hints.get(f.name, f.type)
+        out.append(OptionInfo(f.name, _type_name(typ) if not isinstance(typ, str) else typ, default,
+                              str(f.metadata.get("help", "")) if f.metadata else ""))
+    return out
+
+
+def parse_options(cls: type, values: dict[str, Any], labels: Mapping[str, str] | None = None,
+                  kind: str = "") -> Any:
+    """Build ``cls.Options`` from ``values`` (strings from ``-o NAME=VALUE`` are converted,
+    typed values are checked with :func:`check_option`).
+
+    ``labels`` maps an option name to what the user typed (a flag such as ``--sims``) for
+    error messages; ``kind`` names the component's kind in them.
+    """
+    labels = labels or {}
+    who = f"{kind} {cls.name!r}".strip() if kind else repr(cls.name)
+
+    def said(k: str) -> str:
+        return labels.get(k, repr(k))
+
     opt_cls = getattr(cls, "Options", None)
     if opt_cls is None or not dataclasses.is_dataclass(opt_cls):
         if values:
-            raise OptionError(f"{cls.name} takes no options, got {', '.join(values)}")
+            raise OptionError(f"{who} takes no options, got {', '.join(said(k) for k in values)}")
         return None
     hints = typing.get_type_hints(opt_cls)
-    fields = {f.name: f for f in dataclasses.fields(opt_cls)}
+    fields = {f.name: f for f in dataclasses.fields(opt_cls) if f.init}
     unknown = [k for k in values if k not in fields]
     if unknown:
         known = ", ".join(fields) or "(none)"
-        raise OptionError(f"unknown option {unknown[0]!r} for {cls.name}; its options: {known}")
-    kwargs = {k: _convert(v, hints.get(k, str), f"{cls.name}.{k}") for k, v in values.items()}
+        close = difflib.get_close_matches(unknown[0], list(fields), n=1)
+        hint = f" Did you mean {close[0]}?" if close else ""
+        what = said(unknown[0])
+        if unknown[0] in labels:
+            what = f"{what} (option {unknown[0]!r})"
+        raise OptionError(f"unknown option {what} for {who}; its options: {known}.{hint}")
+    kwargs = {k: check_option(v, hints.get(k, str), f"{cls.name}.{k}"
+                              + (f" ({labels[k]})" if k in labels else ""))
+              for k, v in values.items()}
     try:
         return opt_cls(**kwargs)
     except (TypeError, ValueError) as exc:
-        raise OptionError(f"bad options for {cls.name}: {exc}") from None
+        raise OptionError(f"bad options for {who}: {exc}") from None
 
 
 def parse_option_pairs(pairs: list[str] | None) -> dict[str, str]:
@@ -249,5 +549,5 @@ def reset_registry() -> None:
     _REGISTRY = None
 
 
-__all__ = ["Entry", "Failure", "Registry", "get_registry", "reset_registry", "parse_options",
-           "parse_option_pairs", "AvskitError"]
+__all__ = ["Entry", "Failure", "PluginInfo", "OptionInfo", "Registry", "get_registry", "reset_registry",
+           "parse_options", "parse_option_pairs", "check_option", "option_infos", "AvskitError"]

@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from avskit.errors import OptionError, UnknownComponentError
+from avskit.errors import AmbiguousComponentError, OptionError, UnknownComponentError
 from avskit.hookspecs import HOOK_KINDS, hookimpl
 from avskit.interfaces import BeliefUpdater, Detector
 from avskit.registry import Registry, get_registry
@@ -79,9 +79,12 @@ def test_duplicate_and_wrong_base_are_refused():
 
     reg.add_plugin(make_plugin(Dup), "dup")
     reg.add_plugin(make_plugin(NotADetector, hook="register_detectors"), "bogus")
-    assert reg.get("belief", "explore").plugin == "beliefs"
+    # a second 'explore' makes the bare name ambiguous: neither is picked silently
+    with pytest.raises(AmbiguousComponentError, match="registered by 2 plugins.*avskit:explore or dup:explore"):
+        reg.get("belief", "explore")
+    assert reg.get("belief", "avskit:explore").plugin == "beliefs"
+    assert reg.get("belief", "dup:explore").cls is Dup
     errors = {f.plugin: f.error for f in reg.failures}
-    assert "duplicate belief name 'explore'" in errors["dup"]
     assert "not a subclass of Detector" in errors["bogus"]
 
 

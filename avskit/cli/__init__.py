@@ -1,31 +1,52 @@
 """The ``avskit`` command line (Typer + rich): a thin layer over :mod:`avskit.api`.
 
-User errors (:class:`avskit.errors.AvskitError`) print one line on stderr and exit 2;
-Ctrl-C exits 130; anything else is a bug (exit 3, with a traceback).
+Exit codes (:class:`avskit.errors.ExitCode`): user errors (:class:`AvskitError`) print
+one line on stderr and exit 2; a plugin component that raises or breaks its contract
+(:class:`ComponentError`) prints one line naming it and exits 4; Ctrl-C exits 130;
+anything else is a bug in avskit (exit 3, with a traceback).
+
+Plugins add commands through the ``register_commands(cli)`` hook (see
+:mod:`avskit.hookspecs`); :func:`command_group` gives them an existing group such as
+``detectors`` or ``scenes``.
 """
 from __future__ import annotations
 
 import sys
+import traceback
 
-import click
 import typer
 from typer.core import TyperGroup
 
-from ..errors import AvskitError, ExitCode
+from ..errors import AvskitError, ComponentError, ExitCode
+
+
+def _is_cli_exception(exc: BaseException) -> bool:
+    """Typer's own control flow (Exit, Abort, usage errors) passes through untouched."""
+    return isinstance(exc, (typer.Exit, typer.Abort)) or type(exc).__module__.startswith(("typer", "click"))
 
 
 class AvskitGroup(TyperGroup):
-    """Top-level group that turns user errors from any subcommand into one line."""
+    """Top-level group that maps errors from any subcommand to one line and an exit code."""
 
-    def invoke(self, ctx: click.Context):
+    def invoke(self, ctx: typer.Context):
         try:
             return super().invoke(ctx)
         except AvskitError as exc:
             typer.echo(f"error: {exc}", err=True)
             ctx.exit(int(ExitCode.USAGE))
+        except ComponentError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            ctx.exit(int(ExitCode.COMPONENT))
         except KeyboardInterrupt:
             typer.echo("interrupted", err=True)
             ctx.exit(130)
+        except Exception as exc:
+            if _is_cli_exception(exc):
+                raise
+            traceback.print_exc()
+            typer.echo(f"avskit bug: {type(exc).__name__}: {exc} (please report it with the traceback above)",
+                       err=True)
+            ctx.exit(int(ExitCode.INTERNAL))
 
 
 app = typer.Typer(cls=AvskitGroup, no_args_is_help=True, add_completion=False,
@@ -33,28 +54,54 @@ app = typer.Typer(cls=AvskitGroup, no_args_is_help=True, add_completion=False,
                   help="Active Visual Search with POMCP: run POMP-BE-PD and its ablations, "
                        "evaluate, and plug in your own components.")
 
+_GROUPS: dict[str, typer.Typer] = {}
+
+
+def command_group(name: str, help: str = "") -> typer.Typer:
+    """The subcommand group ``avskit NAME`` (created on first use), for plugins to add to.
+
+    ``command_group("detectors").command("train")(train)`` adds ``avskit detectors train``.
+    """
+    group = _GROUPS.get(name)
+    if group is None:
+        group = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_show_locals=False,
+                            rich_markup_mode=None, help=help)
+        app.add_typer(group, name=name, help=help)
+        _GROUPS[name] = group
+    return group
+
+
 from . import search as _search  # noqa: E402
 
 _search.register(app)
 
-try:  # sub-apps written in their own modules
-    from .scenes import app as _scenes_app  # noqa: E402
+from .scenes import app as _scenes_app  # noqa: E402
 
-    app.add_typer(_scenes_app, name="scenes", help="List, generate and draw scenes.")
-except ImportError:  # pragma: no cover - during development only
-    pass
-try:
-    from .detectors import app as _detectors_app  # noqa: E402
+_GROUPS["scenes"] = _scenes_app
+app.add_typer(_scenes_app, name="scenes", help="List, generate and draw scenes.")
 
-    app.add_typer(_detectors_app, name="detectors", help="Train and calibrate detectors.")
-except ImportError:  # pragma: no cover
-    pass
-try:
-    from . import eval as _eval  # noqa: E402
+from .detectors import app as _detectors_app  # noqa: E402
 
-    _eval.register(app)
-except ImportError:  # pragma: no cover
-    pass
+_GROUPS["detectors"] = _detectors_app
+app.add_typer(_detectors_app, name="detectors", help="Train and calibrate detectors.")
+
+from . import eval as _eval  # noqa: E402
+
+_eval.register(app)
+
+
+def _plugin_commands() -> None:
+    """Commands from plugins (``register_commands``); a failing plugin is listed by
+    ``avskit plugins`` and does not stop the CLI."""
+    from ..registry import get_registry
+
+    try:
+        get_registry().register_commands(app)
+    except AvskitError as exc:  # pragma: no cover - a broken environment variable etc.
+        print(f"avskit: plugin commands not loaded: {exc}", file=sys.stderr)
+
+
+_plugin_commands()
 
 
 def main() -> None:

@@ -7,7 +7,7 @@ from typing import List, Optional
 
 import typer
 
-from ..errors import AvskitError
+from ..errors import AvskitError, ComponentError
 
 
 def register(app: typer.Typer) -> None:
@@ -16,21 +16,21 @@ def register(app: typer.Typer) -> None:
 
 
 def _component_options(planner_opt, belief_opt, termination_opt, docking_opt, detector_opt,
-                       sims, calibration) -> dict:
+                       sims, calibration) -> tuple[dict, dict]:
+    """Options per slot, and per slot {option: the flag the user typed} for error messages."""
     from ..registry import parse_option_pairs
 
-    opts = {
-        "planner": parse_option_pairs(planner_opt),
-        "belief": parse_option_pairs(belief_opt),
-        "termination": parse_option_pairs(termination_opt),
-        "docking": parse_option_pairs(docking_opt),
-        "detector": parse_option_pairs(detector_opt),
-    }
+    given = {"planner": planner_opt, "belief": belief_opt, "termination": termination_opt,
+             "docking": docking_opt, "detector": detector_opt}
+    opts = {slot: parse_option_pairs(pairs) for slot, pairs in given.items()}
+    labels = {slot: {k: f"--{slot}-opt {k}" for k in o} for slot, o in opts.items()}
     if sims is not None:
         opts["planner"]["n_sims"] = str(sims)
+        labels["planner"]["n_sims"] = "--sims"
     if calibration is not None:
         opts["termination"]["calibration"] = str(calibration)
-    return opts
+        labels["termination"]["calibration"] = "--calibration"
+    return opts, labels
 
 
 def _episode_list(scene, target: Optional[str], start: Optional[str], episodes: int, seed: int):
@@ -107,27 +107,53 @@ def search(
     from ..metrics import summarise
     from .progress import episode_progress
 
-    opts = _component_options(planner_opt, belief_opt, termination_opt, docking_opt, detector_opt,
-                              sims, calibration)
+    opts, labels = _component_options(planner_opt, belief_opt, termination_opt, docking_opt, detector_opt,
+                                      sims, calibration)
     spec, comps = build_components(method, detector=detector, belief=belief, termination=termination,
-                                   docking=docking, planner=planner, options=opts)
+                                   docking=docking, planner=planner, options=opts, labels=labels)
     sc = load_scene(scene, dataset_root)
     pairs = _episode_list(sc, target, start, episodes, seed)
+    prov = provenance(spec, detector, comps)
     err = Console(stderr=True)
     records = []
-    with episode_progress(len(pairs), err) as advance:
-        for t, s in pairs:
-            rec = run_episode(sc, t, s, comps, seed=episode_seed(seed, sc.name, t.instance_id, s),
-                              method=spec.label, max_moves=max_moves)
-            records.append(rec)
-            if json_out:
-                sys.stdout.write(json.dumps(rec.to_json(), sort_keys=True) + "\n")
-                sys.stdout.flush()
-            advance(rec.success)
-    _print_summary(spec.label, sc.name, detector, summarise(records), Console(stderr=json_out))
+    try:
+        with episode_progress(len(pairs), err) as advance:
+            for i, (t, s) in enumerate(pairs):
+                es = episode_seed(seed, sc.name, t.instance_id, s)
+                try:
+                    rec = run_episode(sc, t, s, comps, seed=es, method=spec.label, max_moves=max_moves)
+                except ComponentError as exc:
+                    raise exc.at(f"episode {i + 1} of {len(pairs)} (scene {sc.name}, target {t.instance_id}, "
+                                 f"start {s}, seed {es})") from exc
+                records.append(rec)
+                if json_out:
+                    sys.stdout.write(json.dumps({**rec.to_json(), "provenance": prov}, sort_keys=True) + "\n")
+                    sys.stdout.flush()
+                advance(rec.success)
+    finally:  # the episodes finished before a component error (or Ctrl-C) are still summarised
+        if records:
+            _print_summary(spec.label, sc.name, detector, summarise(records), Console(stderr=json_out),
+                           partial=len(records) < len(pairs))
 
 
-def _print_summary(label, scene_name, detector, s, console) -> None:
+def provenance(spec, detector: str, comps) -> dict:
+    """Which components, options and distributions (with versions) produce the records."""
+    import platform
+
+    from .. import __version__
+    from ..registry import get_registry
+
+    reg = get_registry()
+    out = {"avskit": __version__, "python": platform.python_version(), "method": spec.label,
+           "components": {}}
+    for slot, described in comps.describe().items():
+        entry = reg.entry_of(getattr(comps, slot))
+        out["components"][slot] = {**described, **(entry.provenance() if entry is not None else
+                                                    {"plugin": None, "distribution": None, "version": None})}
+    return out
+
+
+def _print_summary(label, scene_name, detector, s, console, partial: bool = False) -> None:
     from rich.table import Table
 
     def fmt(m, se, digits=2):
@@ -135,7 +161,8 @@ def _print_summary(label, scene_name, detector, s, console) -> None:
             return "–"
         return f"{m:.{digits}f}" + (f" ± {se:.{digits}f}" if se == se else "")
 
-    table = Table(title=f"{label} on {scene_name} (detector {detector}, {s.n} episodes)")
+    done = f"{s.n} episodes" + (" finished before the error" if partial else "")
+    table = Table(title=f"{label} on {scene_name} (detector {detector}, {done})")
     for col in ("SR ↑", "APL ↓", "SPL ↑", "errors (loc/dock/other)"):
         table.add_column(col, justify="right")
     e = s.errors
@@ -144,33 +171,100 @@ def _print_summary(label, scene_name, detector, s, console) -> None:
     console.print(table)
 
 
-def plugins(json_out: bool = typer.Option(False, "--json", help="Machine-readable list.")) -> None:
-    """List every component by kind, with the plugin that provides it and its status."""
+def plugins(
+    name: Optional[str] = typer.Argument(None, help="Only the components with this name (and their options)."),
+    json_out: bool = typer.Option(False, "--json", help="Machine-readable list."),
+) -> None:
+    """List every component by kind (the plugin and distribution that provide it, its status
+    and its options with type, default and help), then every discovered plugin entry point
+    with what it registered or why it registered nothing."""
     from rich.console import Console
     from rich.table import Table
 
-    from ..registry import KIND_LABELS, get_registry
+    from ..registry import KIND_LABELS, get_registry, option_infos
 
     reg = get_registry()
     rows = []
     for kind in KIND_LABELS:
-        for name in reg.names(kind):
-            e = reg.entries[kind][name]
-            rows.append({"kind": KIND_LABELS[kind], "name": name, "plugin": e.plugin,
-                         "distribution": e.distribution, "version": e.version, "status": "ok",
-                         "summary": getattr(e.cls, "summary", "")})
+        for e in reg.all_entries(kind):
+            if name is not None and name not in (e.name, reg.qualified_name(e)):
+                continue
+            others = [o for o in reg.by_name[kind][e.name] if o is not e]
+            status = "ok"
+            if others:
+                status = (f"ambiguous: {e.name!r} is also registered by "
+                          f"{', '.join(f'{o.plugin} ({o.distribution})' for o in others)}; "
+                          f"select this one as {reg.qualified_name(e)}")
+            rows.append({"kind": KIND_LABELS[kind], "name": e.name, "qualified": reg.qualified_name(e),
+                         "plugin": e.plugin, "distribution": e.distribution, "version": e.version,
+                         "status": status, "summary": getattr(e.cls, "summary", ""),
+                         "options": [{"name": o.name, "type": o.type, "default": _jsonable(o.default),
+                                      "help": o.help} for o in option_infos(e.cls)]})
     for f in reg.failures:
+        if name is not None and f.name != name:
+            continue
         rows.append({"kind": KIND_LABELS.get(f.kind, "?") if f.kind else "?", "name": f.name or "-",
                      "plugin": f.plugin, "distribution": f.distribution, "version": "",
-                     "status": f"failed: {f.error}", "summary": ""})
+                     "status": f"failed: {f.error}", "summary": "", "options": []})
+    for p in (reg.plugins.values() if name is None else ()):
+        status = {"loaded": "ok", "empty": "registered nothing", "blocked": "blocked",
+                  "not selected": "not loaded", "failed": "failed"}.get(p.status, p.status)
+        if p.note:
+            status = f"{status}: {p.note.strip()}"
+        what = ", ".join(p.components) or "no components"
+        if "register_commands" in p.hooks:
+            what += "; CLI commands"
+        rows.append({"kind": "plugin", "name": p.plugin, "plugin": p.plugin, "distribution": p.distribution,
+                     "version": p.version, "status": status, "entry_point": f"{p.entry_point} = {p.target}",
+                     "summary": f"registers {what}" if p.status == "loaded" else "", "options": []})
     if json_out:
         typer.echo(json.dumps(rows, indent=2))
         return
+    console = Console()
+
+    def styled(status: str) -> str:
+        if status == "ok":
+            return "[green]ok[/green]"
+        colour = "yellow" if status.startswith(("ambiguous", "blocked", "not loaded", "registered nothing")) else "red"
+        return f"[{colour}]{_escape(status)}[/{colour}]"
+
     table = Table(title="avskit components")
     for col in ("kind", "name", "provided by", "version", "status", "summary"):
         table.add_column(col, overflow="fold")
     for r in rows:
-        status = "[green]ok[/green]" if r["status"] == "ok" else f"[red]{r['status']}[/red]"
-        table.add_row(r["kind"], r["name"], f"{r['plugin']} ({r['distribution']})", r["version"], status,
-                      r["summary"])
-    Console().print(table)
+        if r["kind"] != "plugin":
+            table.add_row(r["kind"], r["name"], f"{r['plugin']} ({r['distribution']})", r["version"],
+                          styled(r["status"]), _escape(r["summary"]))
+    console.print(table)
+    opts = Table(title="component options (--<slot>-opt NAME=VALUE; avskit eval -o SLOT.NAME=VALUE)")
+    for col in ("kind", "component", "option", "type", "default", "help"):
+        opts.add_column(col, overflow="fold")
+    for r in rows:
+        for o in r["options"]:
+            opts.add_row(r["kind"], r.get("qualified", r["name"]) if r["status"] != "ok" else r["name"],
+                         o["name"], _escape(o["type"]), _escape(repr(o["default"])), _escape(o["help"]))
+    if opts.rows:
+        console.print(opts)
+    plug = Table(title="plugins (entry points in the 'avskit' group, and in-process ones)")
+    for col in ("plugin", "entry point", "distribution", "version", "status", "registers"):
+        plug.add_column(col, overflow="fold")
+    for r in rows:
+        if r["kind"] == "plugin":
+            plug.add_row(r["name"], r["entry_point"], r["distribution"], r["version"], styled(r["status"]),
+                         r["summary"])
+    if plug.rows:
+        console.print(plug)
+
+
+def _escape(text: str) -> str:
+    from rich.markup import escape
+
+    return escape(str(text))
+
+
+def _jsonable(v):
+    if v is None or isinstance(v, (str, int, float, bool)):
+        return v
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    return str(v)

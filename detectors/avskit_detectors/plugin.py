@@ -1,7 +1,8 @@
 """Entry point of the built-in detectors (``gt``, ``sim``, ``template``, ``tdid``).
 
 Only the detector classes are imported here; OpenCV and torch are imported when a
-detector is created or run, so listing plugins stays instant.
+detector is created or run, so listing plugins stays instant. ``avskit detectors train tdid``
+comes from here too (:mod:`.cli`).
 """
 from avskit.hookspecs import hookimpl
 
@@ -17,3 +18,10 @@ def register_detectors(register):
     register(SimDetector)
     register(TemplateDetector)
     register(TDIDDetector)
+
+
+@hookimpl
+def register_commands(cli):
+    from .cli import register
+
+    register(cli)

@@ -1,4 +1,4 @@
-"""Entry point of the built-in scene sources."""
+"""Entry point of the built-in scene sources, and of ``avskit scenes generate/show``."""
 from avskit.hookspecs import hookimpl
 
 
@@ -9,3 +9,10 @@ def register_scene_sources(register):
 
     register(SyntheticSource)
     register(AVDSource)
+
+
+@hookimpl
+def register_commands(cli):
+    from .cli import register
+
+    register(cli)
