@@ -490,7 +490,8 @@ def test_component_bug_names_the_episode(tmp_path):
 
     from avskit.evaluation import EpisodeFailed, run_eval
 
-    with pytest.raises(EpisodeFailed, match=r"scene t_easy_1, target 2, start \d+, seed \d+\): ValueError: boom"):
+    with pytest.raises(EpisodeFailed, match=r"scene t_easy_1, target 2, start \d+, seed \d+\): ComponentError: "
+                                            r"detector 't_noisy' .* raised ValueError in reset\(\): boom"):
         run_eval(config(scenes=["t_easy_1"], detector_options={"crash_target": "2"}), tmp_path / "a",
                  workers=1, progress=False)
     lines = (tmp_path / "a" / "episodes.jsonl").read_text().splitlines()
@@ -498,8 +499,9 @@ def test_component_bug_names_the_episode(tmp_path):
     res = CliRunner().invoke(_cli(), ["eval", "--out", str(tmp_path / "b"), "--scenes", "t_easy_1",
                                       "--methods", METHOD, "--detector", "t_noisy", "--detector-opt",
                                       "crash_target=1", "--plugin", PLUGIN, "--workers", "2"])
-    assert res.exit_code == 3
-    assert "ValueError: boom" in res.output and "target 1" in res.output
+    assert res.exit_code == 4  # ExitCode.COMPONENT: one line, no traceback
+    assert "ValueError in reset(): boom" in res.output and "target 1" in res.output
+    assert "Traceback" not in res.output
 
 
 def test_dead_worker_stops_the_run_without_hanging(tmp_path):

@@ -11,6 +11,7 @@ Plugins add commands through the ``register_commands(cli)`` hook (see
 """
 from __future__ import annotations
 
+import os
 import sys
 import traceback
 
@@ -40,6 +41,10 @@ class AvskitGroup(TyperGroup):
         except KeyboardInterrupt:
             typer.echo("interrupted", err=True)
             ctx.exit(130)
+        except BrokenPipeError:  # stdout closed early (``avskit search --json | head``): quietly stop
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            ctx.exit(141)
         except Exception as exc:
             if _is_cli_exception(exc):
                 raise

@@ -121,6 +121,9 @@ def register(app: typer.Typer) -> None:
             typer.echo(f"error: {exc}", err=True)
             raise typer.Exit(int(ExitCode.INTERNAL))
         except EpisodeFailed as exc:  # a component bug: its traceback, then exit 3
+            if exc.worker_traceback.startswith("ComponentError:"):  # checked at the boundary: one line, exit 4
+                typer.echo(f"error: {exc}; the episodes finished before it are saved (--resume continues)", err=True)
+                raise typer.Exit(int(ExitCode.COMPONENT))
             typer.echo(exc.worker_traceback.rstrip(), err=True)
             typer.echo(f"error: {exc}; the episodes finished before it are saved (--resume continues)", err=True)
             raise typer.Exit(int(ExitCode.INTERNAL))
