@@ -290,10 +290,10 @@ class Registry:
             picked = [e for e in table[bare] if qualifier in (e.distribution, e.plugin)]
             if len(picked) == 1:
                 return picked[0]
-            providers = ", ".join(e.qualified for e in table[bare])
+            providers = ", ".join(sorted(self.qualified_name(e) for e in table[bare]))
             raise UnknownComponentError(f"no {label} {bare!r} from {qualifier!r}; it is provided by {providers}")
         if name in table:
-            found = table[name]
+            found = sorted(table[name], key=lambda e: (e.distribution, e.plugin))
             if len(found) == 1:
                 return found[0]
             providers = "; ".join(f"{e.plugin} from {e.distribution} {e.version}".strip() for e in found)

@@ -34,7 +34,7 @@ Precision and recall can be set per class with ``per_class="ID:P:R,ID:P:R"``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -91,38 +91,22 @@ class SimDetector(Detector):
     class Options:
         """Error model of ``sim`` (see the module docstring)."""
 
-        #: TP/(TP+FP) at score ≥ 0.9, IoU ≥ 0.5, for every class not in ``per_class``
-        precision: float = DEFAULT_PRECISION
-        #: TP/(TP+FN) at score ≥ 0.9, IoU ≥ 0.5
-        recall: float = DEFAULT_RECALL
-        #: per-class overrides "ID:PRECISION:RECALL,..."
-        per_class: str = ""
-        #: box size (√area / image width) at which the size factor is ½
-        size_mid: float = 0.05
-        #: softness of the size factor
-        size_width: float = 0.02
-        #: no distance penalty closer than this (m)
-        near_m: float = 1.5
-        #: e-folding distance of the distance penalty beyond ``near_m`` (m)
-        distance_scale_m: float = 3.0
-        #: probability that a missed true box is still reported, with a score below 0.9
-        low_score_rate: float = 0.5
-        #: sub-threshold false positives per confident one
-        low_fp_ratio: float = 1.0
-        #: lowest score of a sub-threshold box
-        low_score_min: float = 0.3
-        #: relative weight of other objects' boxes among false-positive places
-        object_weight: float = 4.0
-        #: FP places closer than this to the target are not used (m)
-        min_fp_distance_m: float = 1.0
-        #: at most this many FOV locations per frame are FP places
-        max_place_slots: int = 6
-        #: std of the map point of a true detection (m)
-        point_noise_m: float = 0.05
-        #: std of the box jitter as a fraction of its size
-        box_jitter: float = 0.04
-        #: base seed used when ``reset`` was not called
-        seed: int = 0
+        precision: float = field(default=DEFAULT_PRECISION, metadata={"help": "TP/(TP+FP) at score ≥ 0.9, IoU ≥ 0.5, for every class not in ``per_class``"})
+        recall: float = field(default=DEFAULT_RECALL, metadata={"help": "TP/(TP+FN) at score ≥ 0.9, IoU ≥ 0.5"})
+        per_class: str = field(default="", metadata={"help": "per-class overrides \"ID:PRECISION:RECALL,...\""})
+        size_mid: float = field(default=0.05, metadata={"help": "box size (√area / image width) at which the size factor is ½"})
+        size_width: float = field(default=0.02, metadata={"help": "softness of the size factor"})
+        near_m: float = field(default=1.5, metadata={"help": "no distance penalty closer than this (m)"})
+        distance_scale_m: float = field(default=3.0, metadata={"help": "e-folding distance of the distance penalty beyond ``near_m`` (m)"})
+        low_score_rate: float = field(default=0.5, metadata={"help": "probability that a missed true box is still reported, with a score below 0.9"})
+        low_fp_ratio: float = field(default=1.0, metadata={"help": "sub-threshold false positives per confident one"})
+        low_score_min: float = field(default=0.3, metadata={"help": "lowest score of a sub-threshold box"})
+        object_weight: float = field(default=4.0, metadata={"help": "relative weight of other objects' boxes among false-positive places"})
+        min_fp_distance_m: float = field(default=1.0, metadata={"help": "FP places closer than this to the target are not used (m)"})
+        max_place_slots: int = field(default=6, metadata={"help": "at most this many FOV locations per frame are FP places"})
+        point_noise_m: float = field(default=0.05, metadata={"help": "std of the map point of a true detection (m)"})
+        box_jitter: float = field(default=0.04, metadata={"help": "std of the box jitter as a fraction of its size"})
+        seed: int = field(default=0, metadata={"help": "base seed used when ``reset`` was not called"})
 
     def __init__(self, options=None) -> None:
         super().__init__(options)

@@ -11,7 +11,7 @@ frames and real AVD frames (slow on full-resolution frames: it works at ``work_w
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -52,26 +52,16 @@ class TemplateDetector(Detector):
     class Options:
         """Options of ``template``."""
 
-        #: the frame is resized to this width before matching (pixels)
-        work_width: int = 320
-        #: smallest template height as a fraction of the working frame's height
-        min_scale: float = 0.06
-        #: largest template height as a fraction of the working frame's height
-        max_scale: float = 0.6
-        #: number of scales (geometric steps between min and max)
-        n_scales: int = 10
-        #: NCC value mapped to the 0.9 score threshold
-        ncc_at_threshold: float = 0.7
-        #: NCC below this is not reported
-        min_ncc: float = 0.4
-        #: also match the mirrored views
-        mirror: bool = False
-        #: NMS IoU
-        nms_iou: float = 0.3
-        #: at most this many boxes per frame
-        max_detections: int = 10
-        #: templates smaller than this (pixels, smaller side) are skipped
-        min_template_px: int = 6
+        work_width: int = field(default=320, metadata={"help": "the frame is resized to this width before matching (pixels)"})
+        min_scale: float = field(default=0.06, metadata={"help": "smallest template height as a fraction of the working frame's height"})
+        max_scale: float = field(default=0.6, metadata={"help": "largest template height as a fraction of the working frame's height"})
+        n_scales: int = field(default=10, metadata={"help": "number of scales (geometric steps between min and max)"})
+        ncc_at_threshold: float = field(default=0.7, metadata={"help": "NCC value mapped to the 0.9 score threshold"})
+        min_ncc: float = field(default=0.4, metadata={"help": "NCC below this is not reported"})
+        mirror: bool = field(default=False, metadata={"help": "also match the mirrored views"})
+        nms_iou: float = field(default=0.3, metadata={"help": "NMS IoU"})
+        max_detections: int = field(default=10, metadata={"help": "at most this many boxes per frame"})
+        min_template_px: int = field(default=6, metadata={"help": "templates smaller than this (pixels, smaller side) are skipped"})
 
     def __init__(self, options=None) -> None:
         super().__init__(options)

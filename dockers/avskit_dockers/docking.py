@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from avskit.interfaces import DockingStrategy, Exit
 from avskit.pose_graph import shortest_actions
@@ -12,11 +12,12 @@ from .destination import destination_pose
 
 @dataclass(frozen=True)
 class DockingOptions:
-    """``facing_tol_deg``: max angle between heading and the bearing to the location;
-    ``min_distance``: preferred minimum distance of the destination pose (m)."""
+    """Options of the ``prob`` and ``visual`` docking strategies."""
 
-    facing_tol_deg: float = 15.0
-    min_distance: float = 0.6
+    facing_tol_deg: float = field(default=15.0, metadata={
+        "help": "max angle between the destination's heading and its bearing to the location (degrees)"})
+    min_distance: float = field(default=0.6, metadata={
+        "help": "preferred minimum distance of the destination pose from the location (m)"})
 
 
 def _plan(env, location: int, opts: DockingOptions):

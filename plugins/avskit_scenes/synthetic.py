@@ -27,7 +27,7 @@ import hashlib
 import json
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -233,10 +233,12 @@ class SyntheticSource(SceneSource):
 
     @dataclass(frozen=True)
     class Options:
-        """``cache``: use the per-user on-disk cache; ``benchmark_format``: ``avd`` (write + read AVD folders) or ``npz``."""
+        """Options of the ``synthetic`` scene source."""
 
-        cache: bool = True
-        benchmark_format: str = "avd"
+        cache: bool = field(default=True, metadata={
+            "help": "keep generated benchmark scenes in the per-user cache ($AVSKIT_CACHE, ~/.cache/avskit)"})
+        benchmark_format: str = field(default="avd", metadata={
+            "help": "how benchmark scenes are cached: avd (written and read back as AVD folders) or npz"})
 
     _memo: dict = {}  # (name, options) → Scene, shared by every instance in the process
 

@@ -9,7 +9,7 @@ checkpoint=random`` gives random weights of ``-o backbone=small|full``.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from avskit.errors import MissingExtraError, OptionError
@@ -59,19 +59,12 @@ class TDIDDetector(Detector):
     class Options:
         """Options of ``tdid``."""
 
-        #: a .pt checkpoint (from ``avskit detectors train tdid``) or released .h5 weights;
-        #: "" = the shipped small checkpoint; "random" = untrained weights
-        checkpoint: str = ""
-        #: backbone for random weights or .h5 files: small | full
-        backbone: str = "small"
-        #: boxes scoring below this are dropped
-        min_score: float = 0.05
-        #: IoU of the final non-maximum suppression
-        nms_iou: float = 0.3
-        #: at most this many boxes per frame
-        max_detections: int = 10
-        #: torch intra-op threads (0 = torch's default)
-        threads: int = 0
+        checkpoint: str = field(default="", metadata={"help": "a .pt checkpoint (from ``avskit detectors train tdid``) or released .h5 weights; \"\" = the shipped small checkpoint; \"random\" = untrained weights"})
+        backbone: str = field(default="small", metadata={"help": "backbone for random weights or .h5 files: small | full"})
+        min_score: float = field(default=0.05, metadata={"help": "boxes scoring below this are dropped"})
+        nms_iou: float = field(default=0.3, metadata={"help": "IoU of the final non-maximum suppression"})
+        max_detections: int = field(default=10, metadata={"help": "at most this many boxes per frame"})
+        threads: int = field(default=0, metadata={"help": "torch intra-op threads (0 = torch's default)"})
 
     def __init__(self, options=None) -> None:
         super().__init__(options)

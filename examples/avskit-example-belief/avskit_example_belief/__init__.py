@@ -5,7 +5,7 @@ particle is drawn with probability ∝ exp(−distance / scale) from the agent, 
 plans towards the nearest unexplored areas first. Install with ``pip install .`` and run
 ``avskit search --belief nearby``.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -19,8 +19,8 @@ class NearbyBelief(BeliefUpdater):
 
     @dataclass(frozen=True)
     class Options:
-        n_particles: int = 1024
-        scale: float = 2.0  # metres
+        n_particles: int = field(default=1024, metadata={"help": "particles drawn after every step"})
+        scale: float = field(default=2.0, metadata={"help": "distance (m) at which a location's weight falls by 1/e"})
 
     def reset(self, scene, first, rng):
         self.scene = scene
