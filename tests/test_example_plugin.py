@@ -19,9 +19,11 @@ def _avskit(*args):
 @pytest.fixture(scope="module")
 def installed_example():
     pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
-    try:
-        import setuptools  # noqa: F401
+    try:  # build in this environment when it can (offline); setuptools < 70.1 needs wheel for that
+        import setuptools
 
+        if tuple(int(x) for x in setuptools.__version__.split(".")[:2]) < (70, 1):
+            import wheel  # noqa: F401
         flags = ["--no-build-isolation"]
     except ImportError:
         flags = []
@@ -43,3 +45,17 @@ def test_example_plugin_is_discovered_and_runs(installed_example):
     assert r.returncode == 0, r.stderr
     rec = json.loads(r.stdout.splitlines()[0])
     assert rec["method"] == "nearby+prob+prob" and rec["scene"] == "easy"
+
+
+def test_example_plugin_adds_a_command(installed_example):
+    r = _avskit("--help")
+    assert r.returncode == 0 and "nearby-weights" in r.stdout
+    r = _avskit("nearby-weights", "easy", "--pose", "3", "--top", "4")
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(r.stdout)
+    assert len(rows) == 4 and rows[0]["weight"] >= rows[-1]["weight"] > 0
+    r = _avskit("nearby-weights", "easy", "--pose", "999999")
+    assert r.returncode == 2 and r.stderr.strip().startswith("error: pose 999999 out of range")
+    r = _avskit("plugins", "--json")
+    row = next(x for x in json.loads(r.stdout) if x["kind"] == "plugin" and x["name"] == "nearby")
+    assert "CLI commands" in row["summary"] and row["distribution"] == "avskit-example-belief"

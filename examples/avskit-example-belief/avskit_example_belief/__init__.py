@@ -4,6 +4,9 @@
 particle is drawn with probability ∝ exp(−distance / scale) from the agent, so POMCP
 plans towards the nearest unexplored areas first. Install with ``pip install .`` and run
 ``avskit search --belief nearby``.
+
+It also adds a command (the ``register_commands`` hook): ``avskit nearby-weights SCENE
+--pose N`` prints the locations the belief favours at a pose, before anything is observed.
 """
 from dataclasses import dataclass, field
 
@@ -44,3 +47,33 @@ class NearbyBelief(BeliefUpdater):
 @hookimpl
 def register_belief_updaters(register):
     register(NearbyBelief)
+
+
+def _weights(scene, pose: int, scale: float) -> np.ndarray:
+    """Normalised weight of every location seen from nowhere yet, as ``_sample`` uses them."""
+    xy = scene.poses[pose, :2]
+    w = np.exp(-np.hypot(*(scene.locations - xy).T) / scale)
+    return w / w.sum()
+
+
+@hookimpl
+def register_commands(cli):
+    import typer
+
+    @cli.command("nearby-weights")
+    def nearby_weights(scene: str = typer.Argument(..., help="Scene name (e.g. easy)."),
+                       pose: int = typer.Option(0, help="Agent pose index."),
+                       scale: float = typer.Option(2.0, help="Distance scale (m), as the belief's option."),
+                       top: int = typer.Option(5, min=1, help="How many locations to print.")):
+        """Print the locations the 'nearby' belief favours at a pose (JSON, best first)."""
+        import json
+
+        import avskit
+        from avskit.errors import AvskitError
+
+        sc = avskit.load_scene(scene)
+        if not 0 <= pose < sc.n:
+            raise AvskitError(f"pose {pose} out of range 0..{sc.n - 1}")
+        w = _weights(sc, pose, scale)
+        best = np.argsort(-w)[:top]
+        typer.echo(json.dumps([{"location": int(j), "weight": round(float(w[j]), 6)} for j in best]))
