@@ -267,3 +267,17 @@ def test_builtin_commands_come_from_their_plugins():
     assert "train" in runner.invoke(app, ["detectors", "--help"]).output
     out = runner.invoke(app, ["scenes", "--help"]).output
     assert "generate" in out and "show" in out and "list" in out
+
+
+def test_detectors_train_works_from_its_plugin(tmp_path):
+    pytest.importorskip("torch")
+    from avskit.cli import app
+
+    runner = CliRunner()
+    r = runner.invoke(app, ["detectors", "train", "nosuch", "--scenes", "easy", "--out", str(tmp_path / "x.pt")])
+    assert r.exit_code == 2 and "only 'tdid' can be trained" in r.output
+    out = tmp_path / "t.pt"
+    r = runner.invoke(app, ["detectors", "train", "tdid", "--scenes", "easy", "--out", str(out), "--epochs", "0.01",
+                            "--max-frames-per-scene", "2", "--max-minutes", "0.02", "--threads", "1"])
+    assert r.exit_code == 0, r.output
+    assert out.exists() and "wrote" in r.output

@@ -80,8 +80,9 @@ def test_duplicate_and_wrong_base_are_refused():
     reg.add_plugin(make_plugin(Dup), "dup")
     reg.add_plugin(make_plugin(NotADetector, hook="register_detectors"), "bogus")
     # a second 'explore' makes the bare name ambiguous: neither is picked silently
-    with pytest.raises(AmbiguousComponentError, match="registered by 2 plugins.*avskit:explore or dup:explore"):
+    with pytest.raises(AmbiguousComponentError, match="registered by 2 plugins") as e:
         reg.get("belief", "explore")
+    assert "avskit:explore" in str(e.value) and "dup:explore" in str(e.value)
     assert reg.get("belief", "avskit:explore").plugin == "beliefs"
     assert reg.get("belief", "dup:explore").cls is Dup
     errors = {f.plugin: f.error for f in reg.failures}
