@@ -5,11 +5,18 @@ A plugin is a module (or object) named by an entry point in the ``avskit`` group
     [project.entry-points.avskit]
     mybelief = "my_package.plugin"
 
-whose functions are marked with :data:`hookimpl`. Each hook receives a ``register``
-callable; the plugin calls ``register(ComponentClass)`` once per component it provides.
-The class must subclass the interface of its kind (:mod:`avskit.interfaces`) and carry a
-unique ``name``; a duplicate name, a wrong base class or a missing name is reported as a
-failed registration and skipped (an ablation table must name components unambiguously).
+whose functions are marked with :data:`hookimpl` (a module without any is listed by
+``avskit plugins`` as having registered nothing). Each ``register_*`` hook receives a
+``register`` callable; the plugin calls ``register(ComponentClass)`` once per component it
+provides. The class must subclass the interface of its kind (:mod:`avskit.interfaces`)
+and carry a ``name``; a wrong base class or a missing name is reported as a failed
+registration and skipped. A name that two plugins register is ambiguous: neither is
+used until the user picks one as ``DIST:NAME`` or blocks the other plugin
+(``AVSKIT_BLOCK_PLUGINS``); an ablation table must name components unambiguously, and a
+built-in is never replaced silently (see :mod:`avskit.registry`).
+
+What a component returns is checked by the runner (:mod:`avskit.episode`); a violation
+or an exception is a :class:`~avskit.errors.ComponentError` (exit code 4) naming it.
 
 Example::
 

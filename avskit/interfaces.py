@@ -31,6 +31,11 @@ class Component:
     name: ClassVar[str] = ""
     #: one line shown by ``avskit plugins``
     summary: ClassVar[str] = ""
+    #: importable modules the component needs beyond the base install (``("torch",)``);
+    #: ``avskit plugins`` shows the missing ones with :attr:`install_hint`
+    requires: ClassVar[tuple[str, ...]] = ()
+    #: how to get what :attr:`requires` names (``pip install "avskit[tdid]"``)
+    install_hint: ClassVar[str] = ""
 
     @dataclass(frozen=True)
     class Options:

@@ -281,3 +281,17 @@ def test_detectors_train_works_from_its_plugin(tmp_path):
                             "--max-frames-per-scene", "2", "--max-minutes", "0.02", "--threads", "1"])
     assert r.exit_code == 0, r.output
     assert out.exists() and "wrote" in r.output
+
+
+def test_plugins_says_what_a_component_needs(registry_plugin):
+    from avskit.cli import app
+    from test_registry import make_plugin
+
+    class NeedsMissing(Typed):
+        name = "t_needs"
+        requires = ("no_such_module_for_avskit_tests",)
+        install_hint = 'pip install "t-needs[extra]"'
+
+    registry_plugin(make_plugin(NeedsMissing), "needs")
+    rows = json.loads(CliRunner().invoke(app, ["plugins", "--json", "t_needs"]).stdout)
+    assert rows[0]["status"] == 'needs no_such_module_for_avskit_tests: pip install "t-needs[extra]"'

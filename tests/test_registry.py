@@ -133,3 +133,4 @@ def test_every_hook_is_documented():
     for hook in HOOK_KINDS:
         doc = getattr(hookspecs, hook).__doc__
         assert doc and ":param register:" in doc
+    assert ":param cli:" in hookspecs.register_commands.__doc__

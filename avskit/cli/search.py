@@ -191,6 +191,9 @@ def plugins(
                 continue
             others = [o for o in reg.by_name[kind][e.name] if o is not e]
             status = "ok"
+            missing = _missing_modules(e.cls)
+            if missing:
+                status = f"needs {', '.join(missing)}: {getattr(e.cls, 'install_hint', '') or 'not installed'}"
             if others:
                 status = (f"ambiguous: {e.name!r} is also registered by "
                           f"{', '.join(f'{o.plugin} ({o.distribution})' for o in others)}; "
@@ -225,7 +228,8 @@ def plugins(
     def styled(status: str) -> str:
         if status == "ok":
             return "[green]ok[/green]"
-        colour = "yellow" if status.startswith(("ambiguous", "blocked", "not loaded", "registered nothing")) else "red"
+        colour = "yellow" if status.startswith(("ambiguous", "blocked", "not loaded", "registered nothing",
+                                                "needs")) else "red"
         return f"[{colour}]{_escape(status)}[/{colour}]"
 
     table = Table(title="avskit components")
@@ -254,6 +258,21 @@ def plugins(
                          r["summary"])
     if plug.rows:
         console.print(plug)
+
+
+def _missing_modules(cls) -> list[str]:
+    """The modules in ``cls.requires`` that cannot be imported here (checked without importing)."""
+    import importlib.util
+
+    out = []
+    for mod in getattr(cls, "requires", ()) or ():
+        try:
+            found = importlib.util.find_spec(mod) is not None
+        except (ImportError, ValueError):
+            found = False
+        if not found:
+            out.append(mod)
+    return out
 
 
 def _escape(text: str) -> str:

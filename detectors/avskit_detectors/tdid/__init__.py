@@ -50,6 +50,9 @@ def require_torch():
 class TDIDDetector(Detector):
     """The TDID network on the frame and the target's views; boxes localised with depth by the runner."""
 
+    requires = ("torch",)
+    install_hint = INSTALL_HINT
+
     name = "tdid"
     summary = "Target Driven Instance Detection network (PyTorch; shipped small checkpoint)"
     #: mean F1 of the shipped checkpoint on held-out synthetic scenes (weights/*.calibration.json), if > 0
