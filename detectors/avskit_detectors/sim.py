@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -80,6 +81,10 @@ def box_iou(a, b) -> float:
     return float(inter / ua) if ua > 0 else 0.0
 
 
+#: calibration files of the built-in detectors, measured on non-benchmark scenes
+CALIBRATION_DIR = Path(__file__).resolve().parent / "calibration"
+
+
 class SimDetector(Detector):
     """GT boxes with distance/size-dependent misses and false positives at plausible places."""
 
@@ -118,6 +123,15 @@ class SimDetector(Detector):
         self.default_f1 = _f1(o.precision, o.recall)
         self._base = int(o.seed)
         self._cache: dict = {}
+
+    def default_calibration(self):
+        """The shipped calibration (non-benchmark scenes) when the error model is the default
+        one (any ``seed``); for other settings run ``avskit detectors calibrate``."""
+        from dataclasses import replace
+
+        if replace(self.options, seed=0) == type(self.options)():
+            return str(CALIBRATION_DIR / "sim.json")
+        return None
 
     def class_params(self, instance_id: int) -> tuple[float, float]:
         """(precision, recall) configured for one class."""
