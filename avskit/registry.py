@@ -166,6 +166,11 @@ class Registry:
     def add_plugin(self, plugin: Any, name: str, distribution: str = "(in-process)",
                    version: str = "", info: PluginInfo | None = None) -> None:
         """Register a plugin object (module or instance with hookimpls) and collect its components."""
+        if self.pm.get_plugin(name) is not None:
+            other = self._plugin_dist.get(name, ("?", ""))[0]
+            self.failures.append(Failure(name, distribution, f"registration failed: a plugin named {name!r} "
+                                         f"(from {other}) is already registered"))
+            return
         if info is None:
             info = PluginInfo(name, name, getattr(plugin, "__name__", type(plugin).__name__), distribution, version)
         self.plugins[name] = info
@@ -259,6 +264,12 @@ class Registry:
                     self.plugins[name].note += error
 
     # -- lookup ------------------------------------------------------------------------
+    @property
+    def entries(self) -> dict[str, dict[str, Entry]]:
+        """kind → name → entry, for the unambiguous names only (ambiguous ones need
+        :meth:`get` with a qualified name)."""
+        return {kind: {n: es[0] for n, es in table.items() if len(es) == 1} for kind, table in self.by_name.items()}
+
     def _check_kind(self, kind: str) -> None:
         if kind not in COMPONENT_KINDS:
             close = difflib.get_close_matches(kind, list(COMPONENT_KINDS), n=1)

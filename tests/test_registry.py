@@ -134,3 +134,13 @@ def test_every_hook_is_documented():
         doc = getattr(hookspecs, hook).__doc__
         assert doc and ":param register:" in doc
     assert ":param cli:" in hookspecs.register_commands.__doc__
+
+
+def test_a_plugin_name_is_registered_once():
+    reg = Registry()
+    reg.load_entry_points()
+    reg.add_plugin(make_plugin(EchoBelief), "beliefs")
+    assert reg.plugins["beliefs"].distribution == "avskit"  # the built-in's row is kept
+    assert any(f.plugin == "beliefs" and "already registered" in f.error for f in reg.failures)
+    assert "echo-test" not in reg.names("belief")
+    assert reg.entries["belief"]["explore"].plugin == "beliefs"
