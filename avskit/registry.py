@@ -141,8 +141,8 @@ class Registry:
             info = PluginInfo(pname, ep.name, ep.value, dist, version)
             if shared:
                 others = sorted(d for e, d, _ in eps if e.name == ep.name and d != dist)
-                info.note = (f"entry point name {ep.name!r} is also used by {', '.join(others)}; "
-                             f"loaded as {pname!r}. ")
+                info.note = (f"entry point name {ep.name!r} is also used by {', '.join(others)}, "
+                             f"so this one is named {pname!r}. ")
             if (allowed is not None and not {ep.name, pname} & allowed):
                 info.status, info.note = "not selected", info.note + "not in AVSKIT_LOAD_PLUGINS"
                 self.plugins[pname] = info
@@ -174,6 +174,11 @@ class Registry:
         if info is None:
             info = PluginInfo(name, name, getattr(plugin, "__name__", type(plugin).__name__), distribution, version)
         self.plugins[name] = info
+        if self.pm.is_registered(plugin):  # one module named by two entry points
+            error = f"the same module is already registered as plugin {self.pm.get_name(plugin)!r}"
+            self.failures.append(Failure(name, distribution, error))
+            info.status, info.note = "failed", info.note + error
+            return
         try:
             self.pm.register(plugin, name=name)
             self.pm.check_pending()

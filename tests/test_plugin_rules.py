@@ -295,3 +295,14 @@ def test_plugins_says_what_a_component_needs(registry_plugin):
     registry_plugin(make_plugin(NeedsMissing), "needs")
     rows = json.loads(CliRunner().invoke(app, ["plugins", "--json", "t_needs"]).stdout)
     assert rows[0]["status"] == 'needs no_such_module_for_avskit_tests: pip install "t-needs[extra]"'
+
+
+def test_one_module_under_two_entry_points_is_registered_once(tmp_path, monkeypatch):
+    _fake_dist(tmp_path, "twice", "1.0", {"first": "t_twice", "second": "t_twice"}, {"t_twice": SHADOW})
+    monkeypatch.syspath_prepend(str(tmp_path))
+    importlib.invalidate_caches()
+    reg = Registry()
+    reg.load_entry_points()
+    assert reg.plugins["first"].status == "loaded" and reg.get("planner", "shadowplan").plugin == "first"
+    assert reg.plugins["second"].status == "failed"
+    assert "already registered as plugin 'first'" in reg.plugins["second"].note
