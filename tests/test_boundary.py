@@ -193,3 +193,41 @@ def test_an_avskit_bug_exits_3_with_a_traceback(monkeypatch):
     r = runner.invoke(app, ["search", "--scene", "easy", "--planner", "random"])
     assert r.exit_code == int(ExitCode.INTERNAL)
     assert "Traceback" in r.output and "avskit bug: ZeroDivisionError: oops" in r.output
+
+
+def test_docking_and_termination_outputs_are_checked_too(tiny_scene):
+    import avskit
+    from avskit.episode import run_episode
+    from avskit.interfaces import DockingStrategy, Exit, TerminationRule
+
+    class StopAtOnce(TerminationRule):
+        name = "t_stop"
+
+        def reset(self, scene, target, detector):
+            pass
+
+        def update(self, obs):
+            return Exit(0, (0.0, 0.0), "test")
+
+    class BadDock(DockingStrategy):
+        name = "t_bad_dock"
+
+        def dock(self, env, exit):
+            env.step(99)
+            return "reached"
+
+    class LyingTermination(StopAtOnce):
+        name = "t_lying"
+
+        def update(self, obs):
+            return "stop here"
+
+    _, comps = avskit.build_components("random", detector="gt")
+    comps.termination, comps.docking = StopAtOnce(), BadDock()
+    target = tiny_scene.targets[1]
+    with pytest.raises(ComponentError, match=r"docking 't_bad_dock' \(from unregistered class .*BadDock\) "
+                                             r"returned action 99 at pose"):
+        run_episode(tiny_scene, target, int(target.starts[0]), comps, seed=1)
+    comps.termination = LyingTermination()
+    with pytest.raises(ComponentError, match=r"termination 't_lying' .* returned 'stop here' \(str\) from update\(\)"):
+        run_episode(tiny_scene, target, int(target.starts[0]), comps, seed=1)
