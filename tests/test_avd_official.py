@@ -115,7 +115,7 @@ def test_boxes_are_in_the_written_pixels(tmp_path):
 
 
 def test_scenes_generate_picks_a_stable_free_folder(tmp_path):
-    from avskit.cli.scenes import default_folder
+    from avskit_scenes.cli import default_folder
 
     assert default_folder(tmp_path / "new", "easy-3") == "Home_920_1"
     (tmp_path / "Home_920_1").mkdir()

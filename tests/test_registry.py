@@ -5,7 +5,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from avskit.errors import OptionError, UnknownComponentError
+from avskit.errors import AmbiguousComponentError, OptionError, UnknownComponentError
 from avskit.hookspecs import HOOK_KINDS, hookimpl
 from avskit.interfaces import BeliefUpdater, Detector
 from avskit.registry import Registry, get_registry
@@ -79,9 +79,13 @@ def test_duplicate_and_wrong_base_are_refused():
 
     reg.add_plugin(make_plugin(Dup), "dup")
     reg.add_plugin(make_plugin(NotADetector, hook="register_detectors"), "bogus")
-    assert reg.get("belief", "explore").plugin == "beliefs"
+    # a second 'explore' makes the bare name ambiguous: neither is picked silently
+    with pytest.raises(AmbiguousComponentError, match="registered by 2 plugins") as e:
+        reg.get("belief", "explore")
+    assert "avskit:explore" in str(e.value) and "dup:explore" in str(e.value)
+    assert reg.get("belief", "avskit:explore").plugin == "beliefs"
+    assert reg.get("belief", "dup:explore").cls is Dup
     errors = {f.plugin: f.error for f in reg.failures}
-    assert "duplicate belief name 'explore'" in errors["dup"]
     assert "not a subclass of Detector" in errors["bogus"]
 
 
@@ -129,3 +133,14 @@ def test_every_hook_is_documented():
     for hook in HOOK_KINDS:
         doc = getattr(hookspecs, hook).__doc__
         assert doc and ":param register:" in doc
+    assert ":param cli:" in hookspecs.register_commands.__doc__
+
+
+def test_a_plugin_name_is_registered_once():
+    reg = Registry()
+    reg.load_entry_points()
+    reg.add_plugin(make_plugin(EchoBelief), "beliefs")
+    assert reg.plugins["beliefs"].distribution == "avskit"  # the built-in's row is kept
+    assert any(f.plugin == "beliefs" and "already registered" in f.error for f in reg.failures)
+    assert "echo-test" not in reg.names("belief")
+    assert reg.entries["belief"]["explore"].plugin == "beliefs"

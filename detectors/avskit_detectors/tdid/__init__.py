@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from avskit.errors import MissingExtraError, OptionError
@@ -51,6 +51,9 @@ def require_torch():
 class TDIDDetector(Detector):
     """The TDID network on the frame and the target's views; boxes localised with depth by the runner."""
 
+    requires = ("torch",)
+    install_hint = INSTALL_HINT
+
     name = "tdid"
     summary = "Target Driven Instance Detection network (PyTorch; shipped small checkpoint)"
     #: mean F1 of the shipped checkpoint on held-out synthetic scenes (weights/*.calibration.json), if > 0
@@ -60,25 +63,14 @@ class TDIDDetector(Detector):
     class Options:
         """Options of ``tdid``."""
 
-        #: a .pt checkpoint (from ``avskit detectors train tdid``) or released .h5 weights;
-        #: "" = the shipped small checkpoint; "random" = untrained weights
-        checkpoint: str = ""
-        #: backbone for random weights or .h5 files: small | full
-        backbone: str = "small"
-        #: boxes scoring below this are dropped
-        min_score: float = 0.05
-        #: IoU of the final non-maximum suppression
-        nms_iou: float = 0.3
-        #: at most this many boxes per frame
-        max_detections: int = 10
-        #: torch intra-op threads (0 = torch's default)
-        threads: int = 0
-        #: keep detections in the on-disk cache shared by all processes (tdid/cache.py);
-        #: results are bit-identical with and without it
-        cache: bool = True
-        #: frames whose backbone features are kept in memory (they do not depend on the
-        #: target: another target's query of the same frame skips the backbone); 0 = off
-        feature_frames: int = 512
+        checkpoint: str = field(default="", metadata={"help": "a .pt checkpoint (from ``avskit detectors train tdid``) or released .h5 weights; \"\" = the shipped small checkpoint; \"random\" = untrained weights"})
+        backbone: str = field(default="small", metadata={"help": "backbone for random weights or .h5 files: small | full"})
+        min_score: float = field(default=0.05, metadata={"help": "boxes scoring below this are dropped"})
+        nms_iou: float = field(default=0.3, metadata={"help": "IoU of the final non-maximum suppression"})
+        max_detections: int = field(default=10, metadata={"help": "at most this many boxes per frame"})
+        threads: int = field(default=0, metadata={"help": "torch intra-op threads (0 = torch's default)"})
+        cache: bool = field(default=True, metadata={"help": "keep detections in the on-disk cache shared by all processes (tdid/cache.py); results are bit-identical with and without it"})
+        feature_frames: int = field(default=512, metadata={"help": "frames whose backbone features are kept in memory (target-independent: another target's query of the same frame skips the backbone); 0 = off"})
 
     def __init__(self, options=None) -> None:
         super().__init__(options)
