@@ -93,6 +93,15 @@ class DetectionModel:
     recall_by_distance: tuple[tuple[float, float, float], ...] = ()
     repeat: float | None = None
     pooled_recall: float | None = None
+    #: (min, max, P(score bin | true positive) / P(score bin | false positive)) per bin
+    score_ratios: tuple[tuple[float, float, float], ...] = ()
+
+    def score_ratio(self, score: float) -> float:
+        """P(score | true) / P(score | false) of a detection's score (1 if not calibrated)."""
+        for lo, hi, ratio in self.score_ratios:
+            if lo <= score < hi or (hi >= 1.0 and score >= lo):
+                return ratio
+        return 1.0
 
     def recall_at(self, distance):
         """Recall at each distance (m): the class recall times the pooled distance profile."""
@@ -141,7 +150,22 @@ class Calibration:
         rep = (pooled.get("fp_repeat") or {}).get("repeat")
         return DetectionModel(recall=recall, fp_rate=fp_rate, sigma=pooled.get("sigma") or 0.0,
                               source=self.path, recall_by_distance=bins, repeat=rep,
-                              pooled_recall=pooled["recall"])
+                              pooled_recall=pooled["recall"], score_ratios=score_ratios(pooled.get("score_bins")))
+
+
+def score_ratios(score_bins) -> tuple[tuple[float, float, float], ...]:
+    """Likelihood ratios P(bin | TP) / P(bin | FP) from a score histogram, with add-one
+    smoothing (a bin without false positives is strong evidence, not infinite); () when
+    there are no false positives at all (nothing to tell apart, e.g. ``gt``)."""
+    if not score_bins:
+        return ()
+    tp = sum(b["tp"] for b in score_bins)
+    fp = sum(b["fp"] for b in score_bins)
+    if tp == 0 or fp == 0:
+        return ()
+    nb = len(score_bins)
+    return tuple((float(b["min"]), float(b["max"]),
+                  ((b["tp"] + 1) / (tp + nb)) / ((b["fp"] + 1) / (fp + nb))) for b in score_bins)
 
 
 def _check_search(stats: dict, path, where: str) -> dict:
@@ -160,6 +184,11 @@ def _check_search(stats: dict, path, where: str) -> dict:
     rep = (out.get("fp_repeat") or {}).get("repeat")
     if rep is not None:
         _finite_unit(rep, path, f"{where}.fp_repeat.repeat")
+    for i, b in enumerate(out.get("score_bins") or []):
+        for key in ("tp", "fp"):
+            v = b.get(key)
+            if not isinstance(v, int) or isinstance(v, bool) or v < 0:
+                raise DatasetError(f"calibration file {path}: {where}.score_bins[{i}].{key} must be a count, got {v!r}")
     return out
 
 
@@ -356,6 +385,7 @@ def calibration_dict(detector, scene_names, counts: dict[int, ClassCounts], iou_
         everything = [x for r in rows.values() for x in r]
         pooled = search_stats(everything)
         pooled["recall_by_distance"] = recall_by_distance(everything)
+        pooled["score_bins"] = score_histogram(everything)
         pairs = sum(x["pairs"] for x in repeats or [])
         hits = sum(x["repeats"] for x in repeats or [])
         ind = [x["independent"] for x in repeats or [] if x["independent"] is not None]
@@ -395,6 +425,7 @@ class FrameObs:
     error: float  # distance (m) of the detection's map point to the target (nan if none)
     distance: float  # distance (m) from the pose to the target location
     fov_size: int
+    score: float = float("nan")  # the best detection's score (nan if none)
 
 
 class _Recorder:
@@ -432,14 +463,14 @@ def observe_frames(detector, scene, target, frames, *, score_threshold: float, i
         counts.fp += fp
         counts.fn += fn
         counts.frames += 1
-        best_tp, loc, err = False, -1, float("nan")
+        best_tp, loc, err, score = False, -1, float("nan"), float("nan")
         if obs.detected:
             d = obs.detections[0]
-            loc = int(d.location)
+            loc, score = int(d.location), float(d.score)
             err = float(np.hypot(*(np.asarray(d.point, float) - tx)))
             best_tp = bool(len(gt)) and float(iou_matrix([d.box], gt).max()) >= iou_threshold
         out.append(FrameObs(int(pose), bool(scene.L[pose, target.location]), obs.detected, best_tp, loc, err,
-                            float(np.hypot(*(scene.poses[pose, :2] - tx))), int(scene.L[pose].sum())))
+                            float(np.hypot(*(scene.poses[pose, :2] - tx))), int(scene.L[pose].sum()), score))
         if on_frame is not None:
             on_frame()
     return out, counts
@@ -480,6 +511,24 @@ def recall_by_distance(rows: "list[FrameObs]", bins=DISTANCE_BINS) -> list[dict]
         sel = [r for r in rows if r.in_view and lo <= r.distance < hi]
         out.append({"min": lo, "max": None if hi == float("inf") else hi, "frames": len(sel),
                     "recall": _ratio(sum(r.detected and r.tp for r in sel), len(sel))})
+    return out
+
+
+#: score bins of the detection-score histogram (scores below the 0.9 cut are not observations)
+SCORE_BINS = (0.9, 0.95, 0.98, 0.99, 0.995, 1.0000001)
+
+
+def score_histogram(rows: "list[FrameObs]", bins=SCORE_BINS) -> list[dict]:
+    """Counts of true and false positive observations per score bin (pooled).
+
+    PD's derived model turns them into a likelihood ratio P(score | true) / P(score |
+    false): a learned detector's confident false positives score lower than its true
+    positives on average, so a 0.995 detection is stronger evidence than a 0.91 one."""
+    out = []
+    for lo, hi in zip(bins[:-1], bins[1:]):
+        sel = [r for r in rows if r.detected and lo <= r.score < hi]
+        out.append({"min": lo, "max": min(hi, 1.0), "tp": sum(r.tp and r.in_view for r in sel),
+                    "fp": sum(not (r.tp and r.in_view) for r in sel)})
     return out
 
 

@@ -243,3 +243,30 @@ def test_old_calibration_without_search_statistics(tiny_scene, tmp_path):
     f.write_text(json.dumps({"classes": {"1": {"f1": 0.42}}, "mean": {"f1": 0.6}}))
     with pytest.raises(DatasetError, match="re-run"):
         make_pd(tiny_scene, calibration=f)
+
+
+def test_score_likelihood_ratio_scales_the_true_detection_term(tiny_scene, tmp_path):
+    from avskit.calibration import score_ratios
+
+    bins = [{"min": 0.9, "max": 0.99, "tp": 9, "fp": 29}, {"min": 0.99, "max": 1.0, "tp": 29, "fp": 9}]
+    ratios = score_ratios(bins)
+    # add-one smoothing: (9+1)/(38+2) / ((29+1)/(38+2)) = 1/3 and its inverse
+    assert ratios[0][2] == pytest.approx(1 / 3) and ratios[1][2] == pytest.approx(3.0)
+    assert score_ratios([{"min": 0.9, "max": 1.0, "tp": 5, "fp": 0}]) == ()  # no FPs: nothing to weigh
+    f = calib_file(tmp_path, recall=0.5, fp_rate=0.1, sigma=0.2)
+    data = json.loads(f.read_text())
+    data["search"]["score_bins"] = bins
+    f.write_text(json.dumps(data))
+    pose = 0
+    fov = tiny_scene.L[pose]
+    m = int(np.flatnonzero(fov)[0])
+    weak, strong = (make_pd(tiny_scene, calibration=f, confidence=1.0) for _ in range(2))
+    plain = make_pd(tiny_scene, calibration=f, confidence=1.0, scores="false")
+    hi = Observation(pose, (Detection((0, 0, 5, 5), 0.999, 1, tuple(tiny_scene.locations[m]), m),), fov)
+    lo = Observation(pose, (Detection((0, 0, 5, 5), 0.92, 1, tuple(tiny_scene.locations[m]), m),), fov)
+    d_hi, d_lo, d_plain = (pd._derived_likelihood(o) for pd, o in ((strong, hi), (weak, lo), (plain, hi)))
+    fp = 0.1 / fov.sum()
+    # in view: r·λ·K + (1 − r)·f/|F|; out of view: f/|F|, whatever the score
+    assert d_hi[~fov][0] == d_lo[~fov][0] == pytest.approx(fp)
+    assert (d_hi[m] - 0.5 * fp) == pytest.approx(9 * (d_lo[m] - 0.5 * fp))
+    assert (d_plain[m] - 0.5 * fp) == pytest.approx((d_hi[m] - 0.5 * fp) / 3)

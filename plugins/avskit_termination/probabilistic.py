@@ -39,6 +39,12 @@ expected to fire again), so a repeat counts as evidence only by (r_j K + (1 − 
 not by r K/(f/|F|). ``repeats="independent"`` is the plain product of per-view
 likelihoods. What was measured and chosen is in ``docs/reproduction.md``.
 
+Scores (``scores=True``). A detection's score carries evidence: the calibration keeps a
+histogram of the scores of true and false positive observations, and the true-detection
+term is multiplied by λ(s) = P(s | true) / P(s | false) (add-one smoothed bins above the
+0.9 cut): P(m, s | j ∈ F) ∝ r_j λ(s) K(m, j) + (1 − r_j) f/|F|. With the shipped TDID a
+detection scoring ≥ 0.995 is about 3.6 times the evidence of one scoring 0.90–0.95.
+
 The exit rule. With a calibrated D, R is a real posterior, and the paper's threshold
 τ = c/k (c = 10: ten times the uniform prior) is reached by one detection of almost any
 detector, which is POMP's first-detection exit again. ``derived`` therefore exits when a
@@ -92,6 +98,8 @@ class ProbTermination(TerminationRule):
         merge_radius: float = 0.5
         #: derived: repeated false positives: sticky (measured ρ) or independent
         repeats: str = "sticky"
+        #: derived: weigh a detection by its calibrated score likelihood ratio
+        scores: bool = True
         #: exit rule: posterior (``confidence``; derived's default) or tau (paper's c/k)
         exit: str = ""
         #: paper/floor (and exit=tau): threshold constant c of τ = c/k (authors: 10)
@@ -210,6 +218,9 @@ class ProbTermination(TerminationRule):
         fp = self.dm.fp_rate / n_fov
         if self.options.repeats == "sticky" and self.dm.repeat is not None and self.fired[self.repeat_near[m]].any():
             fp = max(fp, float(self.dm.repeat))
+        if self.options.scores:  # P(s | true) / P(s | false): scales the true-detection term
+            tp = r * self.dm.score_ratio(float(obs.detections[0].score))
+            return np.where(fov, tp * self._kernel(m, fov) + (1.0 - r) * fp, fp)
         return np.where(fov, r * self._kernel(m, fov) + (1.0 - r) * fp, fp)
 
     def _paper_likelihood(self, obs: Observation) -> np.ndarray:
