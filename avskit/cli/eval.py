@@ -96,6 +96,10 @@ def register(app: typer.Typer) -> None:
         progress: bool = typer.Option(True, "--progress/--no-progress",
                                       help="Progress bar on stderr (only when it is a terminal)."),
         as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
+        policy: List[str] = typer.Option([], "--policy", metavar="[LABEL=]MODULE:FACTORY",
+                                         help="Also evaluate a policy written against the avskit.gym env, as one "
+                                              "more row (MODULE may be a FILE.py; repeatable; --methods '' for "
+                                              "policies only). Needs pip install \"avskit[gym]\"."),
     ) -> None:
         """Evaluate methods on scenes with the AVDB protocol (every target × its start poses)."""
         from ..evaluation import (EpisodeFailed, EvalConfig, EvalInterrupted, WorkerCrashed,
@@ -111,7 +115,7 @@ def register(app: typer.Typer) -> None:
                 methods=[m.strip() for m in methods.split(",") if m.strip()],
                 detector=detector, detector_options=det_opts, component_options=slot_opts,
                 sims=sims, seed=seed, max_moves=max_moves, max_episodes=max_episodes,
-                dataset_root=root, plugins=tuple(plugin))
+                dataset_root=root, plugins=tuple(plugin), policies=tuple(policy))
             result = run_eval(config, out, workers=workers, ray_address=ray, resume=resume,
                               overwrite=overwrite, progress=progress, command=["avskit"] + sys.argv[1:])
         except EvalInterrupted as exc:

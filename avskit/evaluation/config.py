@@ -33,6 +33,8 @@ class EvalConfig:
     dataset_root: str | None = None
     #: extra plugin modules (importable names) registered here and in every worker
     plugins: tuple[str, ...] = ()
+    #: policies written against avskit.gym, ``[LABEL=]MODULE:FACTORY`` (avskit.evaluation.policies)
+    policies: tuple[str, ...] = ()
 
 
 def _versions() -> dict:
@@ -57,6 +59,9 @@ def _providers(plans: list[MethodPlan]) -> dict:
     reg = get_registry()
     out = {}
     for p in plans:
+        if not hasattr(p, "spec"):  # a policy row (avskit.evaluation.policies)
+            out.update(p.providers())
+            continue
         for kind, name in (("planner", p.spec.planner), ("belief", p.spec.belief),
                            ("termination", p.spec.termination), ("docking", p.spec.docking),
                            ("detector", p.detector)):

@@ -64,8 +64,13 @@ class _Worker:
 
         try:
             scene = self.scene(task.scene)
-            rec = run_episode(scene, scene.targets[task.target], task.start, self.components[task.method],
-                              seed=task.seed, method=task.method, max_moves=self.max_moves)
+            runner = self.components[task.method]
+            if hasattr(runner, "run_episode"):  # a policy row (avskit.evaluation.policies)
+                rec = runner.run_episode(scene, scene.targets[task.target], task.start, seed=task.seed,
+                                         method=task.method, max_moves=self.max_moves)
+            else:
+                rec = run_episode(scene, scene.targets[task.target], task.start, runner,
+                                  seed=task.seed, method=task.method, max_moves=self.max_moves)
             return ("ok", task.key, record_line(rec), bool(rec.success))
         except KeyboardInterrupt:
             raise

@@ -178,7 +178,7 @@ def plan_methods(config: EvalConfig) -> list[MethodPlan]:
         if config.detector_options:
             options["detector"] = dict(config.detector_options)
         plans.append(MethodPlan(spec.label, spec, config.detector, options))
-    if not plans:
+    if not plans and not config.policies:
         raise AvskitError("no methods given (--methods pomp,pomp-be,pomp-pd,pomp-be-pd,random)")
     unused = [f"{s}.{o}" for (s, o), ok in used.items() if not ok]
     if unused:

@@ -68,11 +68,20 @@ def run_eval(config: EvalConfig, out: str | Path, *, workers: int | None = None,
     plans = plan_methods(config)
     described = {p.label: {"parts": {k: getattr(p.spec, k) for k in ("belief", "termination", "docking", "planner")},
                            "components": p.build().describe()} for p in plans}
+    if config.policies:  # learned policies: one more row each (avskit.evaluation.policies)
+        from .policies import plan_policies
+
+        policy_plans = plan_policies(config, {p.label for p in plans})
+        described.update({p.label: p.describe() for p in policy_plans})
+        plans = plans + policy_plans
     # keyed by Scene.name, the name episode records carry (seeds and resume keys use it)
     scenes = {}
     for name in config.scenes:
         sc = load_scene(name, config.dataset_root)
         scenes[sc.name] = sc
+    for p in plans:
+        if hasattr(p, "check"):
+            p.check(next(iter(scenes.values())))
     tasks = episode_list(scenes, [p.label for p in plans], config.seed, config.max_episodes)
 
     fingerprint = {
