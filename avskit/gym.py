@@ -29,7 +29,8 @@ adds only the Gymnasium surface:
   PD maps of avskit's own components (for hybrid methods), the field of view and more.
 * **reward** — the paper's terms (:class:`Reward`): ``found`` when the episode ends in a
   destination pose, ``move`` per move, ``revisit`` *instead of* ``move`` for entering a
-  pose already visited; ``failure`` at an unsuccessful end (0, not in the paper).
+  pose already visited; ``failure`` at an unsuccessful end and ``progress`` (distance-to-
+  goal shaping for training) are 0 by default, not in the paper.
 * **reset** — ``options={"target": id or name, "start": pose}`` is that ``avskit eval``
   episode (the episode's random stream, e.g. a ``sim`` detector's, is seeded with
   :func:`avskit.episode.episode_seed` of (``eval_seed``, scene, target, start) as in
@@ -89,12 +90,16 @@ class Reward:
     here it is paid for the protocol's success). ``move``: per move into a new pose.
     ``revisit``: per move into a pose already visited in this episode, instead of
     ``move``. ``failure``: once, when an episode ends without success (not in the paper).
+    ``progress``: per move, times the decrease of the shortest-path distance (in moves) to
+    the nearest destination — habitat-lab's distance-to-goal shaping, for training only
+    (it reads the ground truth); 0, the paper's reward, by default.
     """
 
     found: float = 1000.0
     move: float = -1.0
     revisit: float = -10.0
     failure: float = 0.0
+    progress: float = 0.0
 
     @classmethod
     def of(cls, value: "Reward | dict | None") -> "Reward":
@@ -288,8 +293,13 @@ class AVSEnv(gymnasium.Env):
             ep = self._ep
             nxt = int(ep.scene.next_pose[ep.pose, a])
             revisit = nxt < 0 or bool(ep.visited[nxt])  # an impossible move stays put: a revisit
+            before = ep.pose
             ep.step(a)
             reward += r.revisit if revisit else r.move
+            if r.progress:
+                d0, d1 = (self.scene.shortest_path_length(self.target, p) for p in (before, ep.pose))
+                if d0 >= 0 and d1 >= 0:
+                    reward += r.progress * (d0 - d1)
             if ep.illegal:
                 self._illegal_moves += 1
                 if self.illegal_move == "end":

@@ -212,3 +212,15 @@ def test_reset_and_the_actions_of_an_eval_record_reproduce_it(tmp_path):
         assert info["path_length"] == r["path_length"]
         assert info["shortest_path_length"] == r["shortest_path_length"]
         assert info["record"].poses == r["poses"] and info["record"].seed == r["seed"]
+
+
+def test_progress_shaping_pays_the_decrease_of_the_distance_to_the_destinations(tiny_scene):
+    from avskit.gym import AVSEnv
+    from avskit.pose_graph import shortest_actions
+
+    t = tiny_scene.targets[1]
+    start = int(t.starts[0])
+    env = AVSEnv(tiny_scene, observations=("pose_index",), reward={"progress": 0.5, "move": 0, "revisit": 0})
+    env.reset(options={"target": 1, "start": start})
+    path = shortest_actions(tiny_scene.next_pose, start, list(t.destinations))
+    assert [env.step(int(a))[1] for a in path] == [0.5] * len(path)
