@@ -224,3 +224,16 @@ def test_progress_shaping_pays_the_decrease_of_the_distance_to_the_destinations(
     env.reset(options={"target": 1, "start": start})
     path = shortest_actions(tiny_scene.next_pose, start, list(t.destinations))
     assert [env.step(int(a))[1] for a in path] == [0.5] * len(path)
+
+
+def test_avskit_works_without_gymnasium_and_avskit_gym_says_what_to_install():
+    import subprocess
+    import sys
+
+    code = ("import sys; import avskit, avskit.cli, avskit.evaluation; "
+            "assert 'gymnasium' not in sys.modules, 'avskit imported gymnasium'; "
+            "sys.modules['gymnasium'] = None\n"
+            "try:\n import avskit.gym\nexcept Exception as e:\n print(type(e).__name__, e)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == 'MissingExtraError avskit.gym needs gymnasium: pip install "avskit[gym]"'
