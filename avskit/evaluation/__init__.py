@@ -26,6 +26,7 @@ The package, one job per module:
 * :mod:`.store`: ``episodes.jsonl`` / ``run.json`` reading, repair and writing;
 * :mod:`.executors`: the workers, the local process pool and Ray;
 * :mod:`.progress`: the progress bar;
+* :mod:`.policies`: policies written against :mod:`avskit.gym` as rows (``--policy``);
 * :mod:`.run`: :func:`run_eval`, which ties them together.
 
 Everything is re-exported here: ``from avskit.evaluation import run_eval`` etc.
