@@ -258,7 +258,8 @@ class AVSEnv(gymnasium.Env):
         unknown = sorted(set(options) - {"target", "start"})
         if unknown:
             raise OptionError(f"unknown reset option {unknown[0]!r}; known: target, start")
-        target = sc.target(options["target"]) if options.get("target") is not None else None
+        key = options.get("target")
+        target = sc.target(int(key) if isinstance(key, np.integer) else key) if key is not None else None
         start = options.get("start")
         if start is not None:
             if isinstance(start, bool) or not isinstance(start, (int, np.integer)) or not 0 <= int(start) < sc.n:

@@ -94,8 +94,8 @@ def test_same_seed_and_options_give_the_same_trajectory_and_observations():
     # options pin the episode whatever the seed
     env = gymnasium.make("avskit/AVS-v0", **kw)
     t, s = env.unwrapped.pairs[3]
-    for seed in (1, 2):
-        obs, _ = env.reset(seed=seed, options={"target": t, "start": s})
+    for seed, tid in ((1, t), (2, np.int64(t)), (3, env.unwrapped.scene.targets[t].name)):
+        obs, _ = env.reset(seed=seed, options={"target": tid, "start": s})
         assert int(obs["pose_index"]) == s and env.unwrapped.target.instance_id == t
 
 
