@@ -145,7 +145,9 @@ class AVSEnv(gymnasium.Env):
         from .api import load_scene
         from .registry import get_registry
 
-        keys = tuple(observations)
+        if isinstance(observations, str):  # "pose,target" as well as ["pose", "target"]
+            observations = [k.strip() for k in observations.split(",") if k.strip()]
+        keys = tuple(dict.fromkeys(observations))
         bad = [k for k in keys if k not in OBSERVATION_KEYS]
         if bad or not keys:
             raise OptionError(f"unknown observation key {bad[0]!r}; known: {', '.join(OBSERVATION_KEYS)}"

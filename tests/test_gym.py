@@ -163,6 +163,7 @@ def test_bad_arguments_are_avskit_errors(tiny_scene):
         AVSEnv(tiny_scene)  # rgb/depth by default; the fixture has no frames
     with pytest.raises(AvskitError, match="unknown reward term"):
         AVSEnv(tiny_scene, observations=("pose",), reward={"findd": 1})
+    assert sorted(AVSEnv(tiny_scene, observations="pose, fov,pose").observation_space.spaces) == ["fov", "pose"]
     env = AVSEnv(tiny_scene, observations=("pose",))
     with pytest.raises(AvskitError, match="no target"):
         env.reset(options={"target": 99})
