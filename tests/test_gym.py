@@ -238,3 +238,25 @@ def test_avskit_works_without_gymnasium_and_avskit_gym_says_what_to_install():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == 'MissingExtraError avskit.gym needs gymnasium: pip install "avskit[gym]"'
+
+
+def test_the_ppo_example_features_fit_their_space():
+    """examples/gym-ppo: the feature wrapper the policy is trained on (no training here)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "gym-ppo" / "policy.py"
+    spec = importlib.util.spec_from_file_location("gym_ppo_policy", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    env = mod.FeatureWrapper(gymnasium.make("avskit/AVS-v0", scene="easy", **mod.make_policy.env_kwargs))
+    rng = np.random.default_rng(0)
+    seen = []
+    for seed in range(3):  # random walks of 60 moves, no stop
+        obs, info = env.reset(seed=seed)
+        seen.append(obs)
+        for _ in range(60):
+            obs, _, term, trunc, info = env.step(int(rng.choice(np.flatnonzero(info["action_mask"][:-1]))))
+            seen.append(obs)
+    assert all(env.observation_space.contains(o) for o in seen)
+    assert max(float(o[1]) for o in seen) == 1.0  # the target was detected at some point
