@@ -2,7 +2,7 @@
 
     python benchmarks/eval_benchmark.py                      # full: 8 scenes × all starts × 5 methods, gt, 2^10 sims
     python benchmarks/eval_benchmark.py --max-episodes 6     # a sample per scene, extrapolated to the full set
-    python benchmarks/eval_benchmark.py --workers 1 --sims 256 --scenes easy
+    python benchmarks/eval_benchmark.py --workers 1 --sims 256 --scenes benchmark:easy
 
 Prints wall time, episodes/s, the per-method time per episode (from a sequential probe
 of the sampled tasks when --probe is given) and, for a sample, the projected wall time

@@ -281,12 +281,17 @@ def _plugin_registered():
 
 # --------------------------------------------------------------------------- tests
 def test_scene_names_expand():
+    from avskit.errors import AvskitError
     from avskit.evaluation import resolve_scene_names
 
-    assert resolve_scene_names("easy") == ["syn_easy_1", "syn_easy_2"]
+    assert resolve_scene_names("benchmark:easy") == ["syn_easy_1", "syn_easy_2"]
     assert len(resolve_scene_names("benchmark")) == 8
-    assert resolve_scene_names("hard,syn_hard_1,x") == ["syn_hard_1", "syn_hard_2", "syn_hard_3", "x"]
-    assert resolve_scene_names("easy", dataset_root="/d") == ["Home_005_2", "Home_015_1"]
+    assert resolve_scene_names("benchmark:hard,syn_hard_1,x") == ["syn_hard_1", "syn_hard_2", "syn_hard_3", "x"]
+    assert resolve_scene_names("benchmark:easy", dataset_root="/d") == ["Home_005_2", "Home_015_1"]
+    # a bare name is one scene, as in avskit search: the quick scenes
+    assert resolve_scene_names("easy,hard-3") == ["easy", "hard-3"]
+    with pytest.raises(AvskitError, match="benchmark:medium"):
+        resolve_scene_names("benchmark:mediun")
 
 
 def test_episode_list_protocol_and_sampling():

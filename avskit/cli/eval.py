@@ -64,8 +64,11 @@ def register(app: typer.Typer) -> None:
     def eval_cmd(
         out: Path = typer.Option(..., "--out", help="Output directory (episodes.jsonl, run.json, summary.md/.csv)."),
         scenes: str = typer.Option("benchmark", "--scenes",
-                                   help="Comma list of scene names, or easy|medium|hard (the benchmark scenes of "
-                                        "that difficulty), or benchmark (all 8). AVD scans need --dataset-root."),
+                                   help="Comma list of scenes and groups. A name is one scene, as in avskit search: "
+                                        "easy, medium, hard, hard-3 (quick synthetic scenes), syn_easy_1 ... (the "
+                                        "benchmark scenes), Home_005_2 ... (AVD scans, need --dataset-root). Groups: "
+                                        "benchmark (all 8 benchmark scenes), benchmark:easy|medium|hard (those of one "
+                                        "difficulty)."),
         methods: str = typer.Option(DEFAULT_METHODS, "--methods",
                                     help="Comma list of presets (pomp, pomp-be, pomp-pd, pomp-be-pd, random) or "
                                          "mixes belief+termination+docking[+planner]."),

@@ -67,9 +67,20 @@ class Task:
 
 
 
+#: how a benchmark group is written in ``--scenes`` (a bare name is always one scene)
+GROUP_PREFIX = "benchmark:"
+
+
 def resolve_scene_names(text: str | Iterable[str], dataset_root: str | None = None) -> list[str]:
-    """``a,b`` → names; ``easy|medium|hard`` → that difficulty's benchmark scenes;
-    ``benchmark`` → all 8 (AVD scans with a dataset root, synthetic otherwise)."""
+    """``a,b`` → those scenes; ``benchmark`` → all 8 benchmark scenes;
+    ``benchmark:easy|medium|hard`` → that difficulty's benchmark scenes (AVD scans with a
+    dataset root, synthetic otherwise).
+
+    A bare name is one scene, the same one ``avskit search --scene`` runs: ``easy`` is the
+    quick synthetic scene, ``hard-3`` a quick scene with seed 3, ``syn_easy_1`` a benchmark
+    scene. (Before, ``easy`` meant the easy benchmark group, so quick scenes could not be
+    evaluated and one name meant two things.)
+    """
     items = [s.strip() for s in (text.split(",") if isinstance(text, str) else text)]
     table = BENCHMARK_SCENES["avd"] if dataset_root else _synthetic_benchmark()
     out: list[str] = []
@@ -78,13 +89,17 @@ def resolve_scene_names(text: str | Iterable[str], dataset_root: str | None = No
             continue
         if item == "benchmark":
             names = [n for d in DIFFICULTIES for n in table[d]]
-        elif item in table:
-            names = list(table[item])
+        elif item.startswith(GROUP_PREFIX):
+            group = item[len(GROUP_PREFIX):]
+            if group not in table:
+                raise AvskitError(f"unknown benchmark group {item!r}; known: benchmark, "
+                                  + ", ".join(GROUP_PREFIX + d for d in DIFFICULTIES))
+            names = list(table[group])
         else:
             names = [item]
         out += [n for n in names if n not in out]
     if not out:
-        raise AvskitError("no scenes given (--scenes a,b | easy | medium | hard | benchmark)")
+        raise AvskitError("no scenes given (--scenes a,b | benchmark | benchmark:easy|medium|hard)")
     return out
 
 

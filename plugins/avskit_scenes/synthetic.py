@@ -298,7 +298,8 @@ class SyntheticSource(SceneSource):
         p = self._info_path(name)
         try:
             p.parent.mkdir(parents=True, exist_ok=True)
-            p.write_text(json.dumps({"n": scene.n, "k": scene.k, "targets": len(scene.targets)}))
+            with atomic_write(p) as tmp:
+                tmp.write_text(json.dumps({"n": scene.n, "k": scene.k, "targets": len(scene.targets)}))
         except OSError:
             pass
 
@@ -318,23 +319,142 @@ class SyntheticSource(SceneSource):
         return scene
 
     def _load_benchmark_avd(self, name: str):
-        from .layout import layout_from_dict, layout_to_dict
+        """A benchmark scene from its cached AVD folder, generated first if missing.
+
+        Generation runs under a per-scene lock (a second process waits, then reads the
+        scene), which first removes the temporary folders of killed generations. A cached
+        folder or layout file that cannot be read (truncated, garbled) is rebuilt, saying so
+        on stderr: the cache is ours and reproducible.
+        """
+        sd = self.scene_dir(name)
+        back = None
+        _clean_if_idle(sd.parent, name)
+        if (sd / "annotations.json").exists():
+            back = self._read_cached_folder(name, sd)
+        if back is None:
+            with _generation_lock(sd.parent, name):
+                _remove_stale_temporaries(sd.parent, name)
+                if (sd / "annotations.json").exists():  # another process generated it meanwhile
+                    back = self._read_cached_folder(name, sd)
+                if back is None:
+                    back = self._generate_into_cache(name, sd)
+        back.meta["layout"] = self._cached_layout(name, sd)
+        return back
+
+    def _read_cached_folder(self, name: str, sd: Path):
+        """The cached scene, or None (after moving a damaged folder out of the way)."""
+        import shutil
+
+        _, load_scene_folder = _avd_io()
+        try:
+            return load_scene_folder(sd)
+        except _UNREADABLE as exc:  # truncated, garbled, half-deleted: rebuild it
+            _say(f"avskit: cached scene {sd} cannot be read ({type(exc).__name__}: {str(exc).splitlines()[0][:160]}); "
+                 "regenerating it")
+            with _generation_lock(sd.parent, name):
+                if sd.exists():
+                    dead = sd.parent / f".{name}.damaged-{os.getpid()}"
+                    os.replace(sd, dead)
+                    shutil.rmtree(dead, ignore_errors=True)
+            return None
+
+    def _generate_into_cache(self, name: str, sd: Path):
+        from .layout import layout_to_dict
 
         write_scene, load_scene_folder = _avd_io()
-        sd = self.scene_dir(name)
-        lay_path = sd.parent / f"{name}.layout.json"
-        if not (sd / "annotations.json").exists():
-            scene = generate(name)
-            sd.parent.mkdir(parents=True, exist_ok=True)
-            lay_path.write_text(json.dumps(layout_to_dict(scene.meta["layout"])))
-            write_scene(scene, sd, image_size=BENCHMARK_IMAGE_SIZE)
-            back = load_scene_folder(sd)  # builds and caches map + L next to the scene
-            self._write_info(name, back)
-        else:
-            back = load_scene_folder(sd)
-        if lay_path.exists():  # the 3D layout, for renderers and top-down views
-            back.meta["layout"] = layout_from_dict(json.loads(lay_path.read_text()))
+        scene = generate(name)
+        sd.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_write(sd.parent / f"{name}.layout.json") as tmp:
+            tmp.write_text(json.dumps(layout_to_dict(scene.meta["layout"])))
+        write_scene(scene, sd, image_size=BENCHMARK_IMAGE_SIZE)
+        back = load_scene_folder(sd)  # builds and caches map + L next to the scene
+        self._write_info(name, back)
         return back
+
+    def _cached_layout(self, name: str, sd: Path):
+        """The 3D layout (for renderers and top-down views); a garbled file is regenerated."""
+        from .layout import layout_from_dict, layout_to_dict
+
+        lay_path = sd.parent / f"{name}.layout.json"
+        try:
+            return layout_from_dict(json.loads(lay_path.read_text(encoding="utf-8")))
+        except FileNotFoundError:
+            pass
+        except _UNREADABLE as exc:  # truncated, garbled, binary: rebuild it
+            _say(f"avskit: cached layout {lay_path} cannot be read ({type(exc).__name__}); regenerating it")
+        layout = generate(name).meta["layout"]
+        try:
+            with atomic_write(lay_path) as tmp:
+                tmp.write_text(json.dumps(layout_to_dict(layout)))
+        except OSError:
+            pass  # read-only cache: fine, the layout is in memory
+        return layout
+
+
+def _unreadable() -> tuple[type[BaseException], ...]:
+    import zipfile
+
+    from avskit.errors import AvskitError
+
+    return (AvskitError, ValueError, KeyError, TypeError, OSError, EOFError, zipfile.BadZipFile)
+
+
+#: what reading a damaged cache file raises (a missing or malformed file, not a bug)
+_UNREADABLE = _unreadable()
+
+
+def _say(msg: str) -> None:
+    import sys
+
+    print(msg, file=sys.stderr)
+
+
+def _generation_lock(folder: Path, name: str):
+    """The per-scene lock (``filelock``) under which a cache entry is generated or replaced."""
+    from filelock import FileLock
+
+    folder.mkdir(parents=True, exist_ok=True)
+    return FileLock(str(folder / f".{name}.lock"))
+
+
+def _clean_if_idle(folder: Path, name: str) -> None:
+    """Remove stale temporaries of ``name`` now, unless a generation of it holds the lock."""
+    from filelock import Timeout
+
+    if not folder.is_dir() or not any(folder.glob(f".{name}.tmp-*")):
+        return
+    lock = _generation_lock(folder, name)
+    try:
+        with lock.acquire(timeout=0):
+            _remove_stale_temporaries(folder, name)
+    except (Timeout, OSError):
+        pass
+
+
+#: a temporary generation folder untouched this long is from a killed run (seconds)
+STALE_TMP_S = 30.0
+
+
+def _remove_stale_temporaries(folder: Path, name: str) -> list[Path]:
+    """Remove ``.NAME.tmp-*`` folders that killed generations left in ``folder``.
+
+    Called with the generation lock held, so no generator of this version is writing one;
+    a folder that still changed in the last :data:`STALE_TMP_S` seconds is left alone (an
+    older avskit without the lock may be writing it).
+    """
+    import shutil
+    import time
+
+    removed = []
+    for tmp in folder.glob(f".{name}.tmp-*"):
+        try:
+            newest = max([tmp.stat().st_mtime] + [p.stat().st_mtime for p in tmp.iterdir() if p.is_dir()])
+        except OSError:
+            continue
+        if time.time() - newest >= STALE_TMP_S:
+            shutil.rmtree(tmp, ignore_errors=True)
+            removed.append(tmp)
+    return removed
 
 
 def _avd_io():
