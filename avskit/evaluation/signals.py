@@ -42,18 +42,33 @@ class interrupts_deferred:
 
 @contextmanager
 def sigint_blocked() -> Iterator[None]:
-    """Block SIGINT in this thread while worker processes are spawned.
+    """Spawn worker processes inside this block: they start with Ctrl-C ignored.
 
-    A blocked signal stays blocked across ``fork``/``exec``, so a Ctrl-C that arrives while
-    a spawned worker is still importing (before its initializer ignores SIGINT) does not
-    print a KeyboardInterrupt traceback from every worker. The parent gets the pending
-    Ctrl-C as soon as the block ends.
+    A Ctrl-C that reached a spawned worker while it was still importing (before its
+    initializer ignores SIGINT) printed a KeyboardInterrupt traceback from every worker.
+    An ignored signal stays ignored across ``fork``/``exec`` (a blocked one does not: the
+    spawn code clears the mask), so SIGINT is ignored exactly while each worker is forked:
+    ``multiprocessing``'s process launcher is wrapped for the duration of the block. The
+    parent ignores Ctrl-C only for those few milliseconds, not while the workers import.
     """
+    import multiprocessing.util as mp_util
+
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    launch = mp_util.spawnv_passfds
+
+    def launch_ignoring_sigint(path, args, passfds):
+        if threading.current_thread() is not threading.main_thread():
+            return launch(path, args, passfds)
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            return launch(path, args, passfds)
+        finally:
+            signal.signal(signal.SIGINT, old)
+
+    mp_util.spawnv_passfds = launch_ignoring_sigint
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        mp_util.spawnv_passfds = launch
