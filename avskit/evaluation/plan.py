@@ -67,9 +67,20 @@ class Task:
 
 
 
+#: how a benchmark group is written in ``--scenes`` (a bare name is always one scene)
+GROUP_PREFIX = "benchmark:"
+
+
 def resolve_scene_names(text: str | Iterable[str], dataset_root: str | None = None) -> list[str]:
-    """``a,b`` → names; ``easy|medium|hard`` → that difficulty's benchmark scenes;
-    ``benchmark`` → all 8 (AVD scans with a dataset root, synthetic otherwise)."""
+    """``a,b`` → those scenes; ``benchmark`` → all 8 benchmark scenes;
+    ``benchmark:easy|medium|hard`` → that difficulty's benchmark scenes (AVD scans with a
+    dataset root, synthetic otherwise).
+
+    A bare name is one scene, the same one ``avskit search --scene`` runs: ``easy`` is the
+    quick synthetic scene, ``hard-3`` a quick scene with seed 3, ``syn_easy_1`` a benchmark
+    scene. (Before, ``easy`` meant the easy benchmark group, so quick scenes could not be
+    evaluated and one name meant two things.)
+    """
     items = [s.strip() for s in (text.split(",") if isinstance(text, str) else text)]
     table = BENCHMARK_SCENES["avd"] if dataset_root else _synthetic_benchmark()
     out: list[str] = []
@@ -78,13 +89,17 @@ def resolve_scene_names(text: str | Iterable[str], dataset_root: str | None = No
             continue
         if item == "benchmark":
             names = [n for d in DIFFICULTIES for n in table[d]]
-        elif item in table:
-            names = list(table[item])
+        elif item.startswith(GROUP_PREFIX):
+            group = item[len(GROUP_PREFIX):]
+            if group not in table:
+                raise AvskitError(f"unknown benchmark group {item!r}; known: benchmark, "
+                                  + ", ".join(GROUP_PREFIX + d for d in DIFFICULTIES))
+            names = list(table[group])
         else:
             names = [item]
         out += [n for n in names if n not in out]
     if not out:
-        raise AvskitError("no scenes given (--scenes a,b | easy | medium | hard | benchmark)")
+        raise AvskitError("no scenes given (--scenes a,b | benchmark | benchmark:easy|medium|hard)")
     return out
 
 
@@ -155,6 +170,21 @@ def _accepts(kind: str, component: str, option: str) -> bool:
     return opts is not None and dataclasses.is_dataclass(opts) and option in {f.name for f in dataclasses.fields(opts)}
 
 
+def check_input_files(options: dict[str, dict[str, Any]]) -> None:
+    """Validate the input files named in component options before any episode runs.
+
+    Components read some files lazily (the ``prob`` termination reads its ``calibration``
+    file at each episode's reset), so a bad file would otherwise surface inside the first
+    episode, as a component failure. Raises the loader's one-line :class:`AvskitError`.
+    """
+    for slot_opts in options.values():
+        path = (slot_opts or {}).get("calibration")
+        if path:
+            from ..calibration import load_f1_table
+
+            load_f1_table(path)
+
+
 def plan_methods(config: EvalConfig) -> list[MethodPlan]:
     """Resolve method names and distribute options; raises on unknown names/options."""
     plans: list[MethodPlan] = []
@@ -177,6 +207,7 @@ def plan_methods(config: EvalConfig) -> list[MethodPlan]:
                     used[(slot, opt)] = True
         if config.detector_options:
             options["detector"] = dict(config.detector_options)
+        check_input_files(options)
         plans.append(MethodPlan(spec.label, spec, config.detector, options))
     if not plans and not config.policies:
         raise AvskitError("no methods given (--methods pomp,pomp-be,pomp-pd,pomp-be-pd,random)")
