@@ -64,8 +64,11 @@ def register(app: typer.Typer) -> None:
     def eval_cmd(
         out: Path = typer.Option(..., "--out", help="Output directory (episodes.jsonl, run.json, summary.md/.csv)."),
         scenes: str = typer.Option("benchmark", "--scenes",
-                                   help="Comma list of scene names, or easy|medium|hard (the benchmark scenes of "
-                                        "that difficulty), or benchmark (all 8). AVD scans need --dataset-root."),
+                                   help="Comma list of scenes and groups. A name is one scene, as in avskit search: "
+                                        "easy, medium, hard, hard-3 (quick synthetic scenes), syn_easy_1 ... (the "
+                                        "benchmark scenes), Home_005_2 ... (AVD scans, need --dataset-root). Groups: "
+                                        "benchmark (all 8 benchmark scenes), benchmark:easy|medium|hard (those of one "
+                                        "difficulty)."),
         methods: str = typer.Option(DEFAULT_METHODS, "--methods",
                                     help="Comma list of presets (pomp, pomp-be, pomp-pd, pomp-be-pd, random) or "
                                          "mixes belief+termination+docking[+planner]."),
@@ -96,6 +99,10 @@ def register(app: typer.Typer) -> None:
         progress: bool = typer.Option(True, "--progress/--no-progress",
                                       help="Progress bar on stderr (only when it is a terminal)."),
         as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
+        policy: List[str] = typer.Option([], "--policy", metavar="[LABEL=]MODULE:FACTORY",
+                                         help="Also evaluate a policy written against the avskit.gym env, as one "
+                                              "more row (MODULE may be a FILE.py; repeatable; --methods '' for "
+                                              "policies only). Needs pip install \"avskit[gym]\"."),
     ) -> None:
         """Evaluate methods on scenes with the AVDB protocol (every target × its start poses)."""
         from ..evaluation import (EpisodeFailed, EvalConfig, EvalInterrupted, WorkerCrashed,
@@ -111,7 +118,7 @@ def register(app: typer.Typer) -> None:
                 methods=[m.strip() for m in methods.split(",") if m.strip()],
                 detector=detector, detector_options=det_opts, component_options=slot_opts,
                 sims=sims, seed=seed, max_moves=max_moves, max_episodes=max_episodes,
-                dataset_root=root, plugins=tuple(plugin))
+                dataset_root=root, plugins=tuple(plugin), policies=tuple(policy))
             result = run_eval(config, out, workers=workers, ray_address=ray, resume=resume,
                               overwrite=overwrite, progress=progress, command=["avskit"] + sys.argv[1:])
         except EvalInterrupted as exc:  # the summary of what is on disk, then one line

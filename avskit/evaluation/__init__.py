@@ -27,6 +27,7 @@ The package, one job per module:
 * :mod:`.executors`: the workers, the local process pool and Ray;
 * :mod:`.progress`: the progress bar;
 * :mod:`.signals`: Ctrl-C held back while results are finalised, kept from starting workers;
+* :mod:`.policies`: policies written against :mod:`avskit.gym` as rows (``--policy``);
 * :mod:`.run`: :func:`run_eval`, which ties them together.
 
 Everything is re-exported here: ``from avskit.evaluation import run_eval`` etc.
