@@ -93,7 +93,7 @@ class ProbTermination(TerminationRule):
         #: calibration JSON (``avskit detectors calibrate``); default: the detector's own
         calibration: str | None = None
         #: derived: posterior mass near a location in view that ends exploration
-        confidence: float = 0.9
+        confidence: float = 0.999
         #: derived: radius (m) within which posterior mass counts for one location
         merge_radius: float = 0.5
         #: derived: repeated false positives: sticky (measured ρ) or independent

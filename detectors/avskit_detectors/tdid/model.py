@@ -191,22 +191,26 @@ def decode(anchors: torch.Tensor, deltas: torch.Tensor) -> torch.Tensor:
 
 
 def nms(boxes: torch.Tensor, scores: torch.Tensor, iou: float, top: int | None = None) -> torch.Tensor:
-    """Indices kept by greedy non-maximum suppression, best first."""
+    """Indices kept by greedy non-maximum suppression, best first.
+
+    The greedy loop runs on NumPy arrays (a Python loop over torch scalars cost more than
+    the network); the IoUs and the float32 comparison are torch's, so the result is the
+    same."""
     order = torch.argsort(scores, descending=True)
     boxes = boxes[order]
+    n = len(order)
     keep: list[int] = []
-    suppressed = torch.zeros(len(order), dtype=torch.bool)
-    ious = None
-    if len(order) <= 3000:
-        ious = box_iou(boxes, boxes)
-    for i in range(len(order)):
+    suppressed = np.zeros(n, dtype=bool)
+    ious = box_iou(boxes, boxes).numpy() if n <= 3000 else None
+    thr = np.float32(iou)
+    for i in range(n):
         if suppressed[i]:
             continue
         keep.append(i)
         if top is not None and len(keep) >= top:
             break
-        row = ious[i] if ious is not None else box_iou(boxes[i:i + 1], boxes)[0]
-        suppressed |= row > iou
+        row = ious[i] if ious is not None else box_iou(boxes[i:i + 1], boxes)[0].numpy()
+        suppressed |= row > thr
     return order[torch.tensor(keep, dtype=torch.long)]
 
 
