@@ -270,3 +270,15 @@ def test_score_likelihood_ratio_scales_the_true_detection_term(tiny_scene, tmp_p
     assert d_hi[~fov][0] == d_lo[~fov][0] == pytest.approx(fp)
     assert (d_hi[m] - 0.5 * fp) == pytest.approx(9 * (d_lo[m] - 0.5 * fp))
     assert (d_plain[m] - 0.5 * fp) == pytest.approx((d_hi[m] - 0.5 * fp) / 3)
+
+
+def test_deadline_exits_at_the_most_probable_location(tiny_scene, tmp_path):
+    pd = make_pd(tiny_scene, calibration=calib_file(tmp_path, recall=0.3, fp_rate=0.1), deadline=3)
+    fov = tiny_scene.L[0]
+    for step in range(3):  # the start pose, then moves 1 and 2: no exit
+        assert pd.update(no_det(tiny_scene, 0)) is None
+    ex = pd.update(no_det(tiny_scene, 0))  # move 3: out of time
+    assert ex is not None and ex.reason == "deadline"
+    assert ex.location == int(np.argmax(pd.R)) and not fov[ex.location]  # the misses moved mass out of view
+    never = make_pd(tiny_scene, calibration=calib_file(tmp_path, recall=0.3, fp_rate=0.1), deadline=0)
+    assert all(never.update(no_det(tiny_scene, 0)) is None for _ in range(50))

@@ -52,6 +52,14 @@ location in view has posterior mass ≥ ``confidence`` within ``merge_radius`` o
 Gaussian spreads one object's mass over neighbouring cells). ``confidence`` was chosen
 on non-benchmark scenes (docs/reproduction.md). ``exit="tau"`` keeps the paper's c/k.
 
+Deadline (``deadline``, moves). When a detector cannot tell its look-alike from the
+target (the shipped TDID's false positives repeat as often as the target is detected),
+the posterior may never reach ``confidence``, and an episode that keeps searching until
+the 200-move limit is a certain failure. After ``deadline`` real moves PD exits at the
+most probable location, in view or not, leaving the rest of the budget for docking
+(exit reason ``deadline``). 150 leaves 50 moves, more than the docking paths of the
+benchmark need; it is a choice, not a tuned value (docs/reproduction.md).
+
 ``paper`` is the paper's literal rule as printed: detected → ``d_j = 0`` outside the FOV
 and N(x_j; μ, σ²I) inside; not detected → ``d_j = F1`` inside the FOV and ``1 − F1``
 outside (so for F1 > 0.5 a miss makes the view *more* likely, and with F1 = 1 it rules
@@ -102,6 +110,9 @@ class ProbTermination(TerminationRule):
         scores: bool = True
         #: exit rule: posterior (``confidence``; derived's default) or tau (paper's c/k)
         exit: str = ""
+        #: after this many real moves without an exit, exit at the most probable location
+        #: (so that the move limit is not spent searching; 0 = never)
+        deadline: int = 150
         #: paper/floor (and exit=tau): threshold constant c of τ = c/k (authors: 10)
         c: float = 10.0
         #: std (m) of the detection Gaussian; derived: default from the calibration
@@ -134,6 +145,8 @@ class ProbTermination(TerminationRule):
                 raise OptionError(f"prob: sigma must be > 0, got {self.sigma}")
             if self.merge_radius < 0:
                 raise OptionError(f"prob: merge_radius must be ≥ 0, got {self.merge_radius}")
+            if self.deadline < 0:
+                raise OptionError(f"prob: deadline must be ≥ 0 moves, got {self.deadline}")
 
     # -- set-up ------------------------------------------------------------------------
     def reset(self, scene, target, detector):
@@ -144,6 +157,7 @@ class ProbTermination(TerminationRule):
         self.R = np.full(self.k, 1.0 / self.k)
         self.D = np.full(self.k, 1.0 / self.k)
         self.tau = o.c / self.k
+        self.moves = -1  # update() is called once at the start pose, then once per real move
         self.exit_rule = o.exit or ("posterior" if o.model == "derived" else "tau")
         path = o.calibration or _detector_calibration(detector)
         calib = load_calibration(path) if path else None
@@ -256,6 +270,11 @@ class ProbTermination(TerminationRule):
         return self._exit(obs)
 
     def _exit(self, obs) -> Exit | None:
+        self.moves += 1
+        dl = self.options.deadline
+        if dl and self.moves >= dl:  # out of time: the most probable location, in view or not
+            j = int(np.argmax(self.R))
+            return Exit(j, (float(self.locations[j, 0]), float(self.locations[j, 1])), "deadline")
         if self.exit_rule == "tau":
             score = self.R
             thr = self.tau
