@@ -24,7 +24,7 @@ planner; the ``standard`` belief's recovery from particle deprivation is an opti
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
@@ -41,40 +41,21 @@ if TYPE_CHECKING:
 class POMCPOptions:
     """POMCP constants; defaults are the authors' C++ planner's (DESIGN §4)."""
 
-    #: simulations per real decision (2^10)
-    n_sims: int = 1024
-    #: horizon of a simulation, tree and rollout steps together
-    max_depth: int = 300
-    #: discount factor γ
-    discount: float = 0.97
-    #: UCB1 exploration constant, scaled to the reward range
-    ucb_c: float = 1000.0
-    #: reward when the simulated observation is 1 (terminal)
-    found_reward: float = 1000.0
-    #: reward of a move to a pose not visited before
-    move_cost: float = -1.0
-    #: reward for entering a pose already visited
-    revisit_penalty: float = -10.0
-    #: True: a revisit earns ``revisit_penalty`` instead of ``move_cost`` (authors);
-    #: False: ``move_cost + revisit_penalty`` (the shared benchmark problem's convention)
-    revisit_replaces_move_cost: bool = True
-    #: False: the finding step earns only ``found_reward`` (authors); True: plus its move reward
-    found_adds_move_cost: bool = False
-    #: the o = 0 child of a (node, action) is created on this visit of the pair
-    expand_count: int = 2
-    #: root particles the belief updaters make (informational: the planner samples the
-    #: particles it is given)
-    n_particles: int = 1024
-    #: count poses entered earlier in the same simulation as visited (our choice; False:
-    #: only the real trajectory, like the authors)
-    revisit_in_simulation: bool = True
-    #: keep the (a, o) subtree after a real step (authors: False, a fresh tree per decision)
-    reuse_tree: bool = True
-    #: order in which a node's untried actions are taken: "index" (forward first) or
-    #: "random" (uniform among the untried, like the authors' planner)
-    untried_order: str = "index"
-    #: preallocated tree capacity in nodes; the arrays double when a search needs more
-    max_nodes: int = 1 << 16
+    n_sims: int = field(default=1024, metadata={"help": "simulations per real decision (2^10)"})
+    max_depth: int = field(default=300, metadata={"help": "horizon of a simulation, tree and rollout steps together"})
+    discount: float = field(default=0.97, metadata={"help": "discount factor γ"})
+    ucb_c: float = field(default=1000.0, metadata={"help": "UCB1 exploration constant, scaled to the reward range"})
+    found_reward: float = field(default=1000.0, metadata={"help": "reward when the simulated observation is 1 (terminal)"})
+    move_cost: float = field(default=-1.0, metadata={"help": "reward of a move to a pose not visited before"})
+    revisit_penalty: float = field(default=-10.0, metadata={"help": "reward for entering a pose already visited"})
+    revisit_replaces_move_cost: bool = field(default=True, metadata={"help": "True: a revisit earns ``revisit_penalty`` instead of ``move_cost`` (authors); False: ``move_cost + revisit_penalty`` (the shared benchmark problem's convention)"})
+    found_adds_move_cost: bool = field(default=False, metadata={"help": "False: the finding step earns only ``found_reward`` (authors); True: plus its move reward"})
+    expand_count: int = field(default=2, metadata={"help": "the o = 0 child of a (node, action) is created on this visit of the pair"})
+    n_particles: int = field(default=1024, metadata={"help": "root particles the belief updaters make (informational: the planner samples the particles it is given)"})
+    revisit_in_simulation: bool = field(default=True, metadata={"help": "count poses entered earlier in the same simulation as visited (our choice; False: only the real trajectory, like the authors)"})
+    reuse_tree: bool = field(default=True, metadata={"help": "keep the (a, o) subtree after a real step (authors: False, a fresh tree per decision)"})
+    untried_order: str = field(default="index", metadata={"help": "order in which a node's untried actions are taken: \"index\" (forward first) or \"random\" (uniform among the untried, like the authors' planner)"})
+    max_nodes: int = field(default=1 << 16, metadata={"help": "preallocated tree capacity in nodes; the arrays double when a search needs more"})
 
     def __post_init__(self) -> None:
         from avskit.errors import OptionError

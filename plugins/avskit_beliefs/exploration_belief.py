@@ -8,7 +8,7 @@ authors' code also never removes the start pose's FOV; we do (``include_start``)
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -23,9 +23,9 @@ class ExplorationBelief(BeliefUpdater):
     class Options:
         """Particle counts as the authors' planner; ``include_start``: also forget the start FOV."""
 
-        n_particles: int = 1024
-        n_particles_step: int = 512
-        include_start: bool = True
+        n_particles: int = field(default=1024, metadata={"help": "particles of the initial belief (authors: 1024)"})
+        n_particles_step: int = field(default=512, metadata={"help": "particles after each real step (authors: 512)"})
+        include_start: bool = field(default=True, metadata={"help": "also forget the start pose's FOV (the authors keep it)"})
 
     def reset(self, scene, first, rng):
         self.pp = np.ones(scene.k, dtype=bool)

@@ -16,7 +16,7 @@ authors' POMP has no recovery of its own, so this is an option:
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -36,11 +36,9 @@ class StandardBelief(BeliefUpdater):
     class Options:
         """``n_particles`` at the start, ``n_particles_step`` after each real step (authors: 1024/512)."""
 
-        n_particles: int = 1024
-        n_particles_step: int = 512
-        #: after particle deprivation: "history" (consistent with every observation so
-        #: far) or "initial" (uniform over all locations, the paper's POMP)
-        recovery: str = "history"
+        n_particles: int = field(default=1024, metadata={"help": "particles of the initial belief (authors: 1024)"})
+        n_particles_step: int = field(default=512, metadata={"help": "particles after each real step (authors: 512)"})
+        recovery: str = field(default="history", metadata={"help": "after particle deprivation: \"history\" (consistent with every observation so far) or \"initial\" (uniform over all locations, the paper's POMP)"})
 
         def __post_init__(self) -> None:
             from avskit.errors import OptionError

@@ -75,7 +75,7 @@ results as the source).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -96,35 +96,20 @@ class ProbTermination(TerminationRule):
     class Options:
         """Options of ``prob`` (module docstring)."""
 
-        #: likelihood model: derived (from calibration), paper (literal F1 rule), floor (avskit 0.1)
-        model: str = "derived"
-        #: calibration JSON (``avskit detectors calibrate``); default: the detector's own
-        calibration: str | None = None
-        #: derived: posterior mass near a location in view that ends exploration
-        confidence: float = 0.999
-        #: derived: radius (m) within which posterior mass counts for one location
-        merge_radius: float = 0.5
-        #: derived: repeated false positives: sticky (measured ρ) or independent
-        repeats: str = "sticky"
-        #: derived: weigh a detection by its calibrated score likelihood ratio
-        scores: bool = True
-        #: exit rule: posterior (``confidence``; derived's default) or tau (paper's c/k)
-        exit: str = ""
-        #: after this many real moves without an exit, exit at the most probable location
-        #: (so that the move limit is not spent searching; 0 = never)
-        deadline: int = 150
-        #: paper/floor (and exit=tau): threshold constant c of τ = c/k (authors: 10)
-        c: float = 10.0
-        #: std (m) of the detection Gaussian; derived: default from the calibration
-        sigma: float | None = None
-        #: floor model only: floor ε of D
-        epsilon: float = 0.3
-        #: override the calibrated recall r for every class
-        recall: float | None = None
-        #: override the calibrated false-positive rate f per frame for every class
-        fp_rate: float | None = None
-        #: paper/floor: force one F1 for every class
-        f1: float | None = None
+        model: str = field(default="derived", metadata={"help": "likelihood model: derived (from calibration), paper (literal F1 rule), floor (avskit 0.1)"})
+        calibration: str | None = field(default=None, metadata={"help": "calibration JSON (``avskit detectors calibrate``); default: the detector's own"})
+        confidence: float = field(default=0.999, metadata={"help": "derived: posterior mass near a location in view that ends exploration"})
+        merge_radius: float = field(default=0.5, metadata={"help": "derived: radius (m) within which posterior mass counts for one location"})
+        repeats: str = field(default="sticky", metadata={"help": "derived: repeated false positives: sticky (measured ρ) or independent"})
+        scores: bool = field(default=True, metadata={"help": "derived: weigh a detection by its calibrated score likelihood ratio"})
+        exit: str = field(default="", metadata={"help": "exit rule: posterior (``confidence``; derived's default) or tau (paper's c/k)"})
+        deadline: int = field(default=150, metadata={"help": "after this many real moves without an exit, exit at the most probable location (so that the move limit is not spent searching; 0 = never)"})
+        c: float = field(default=10.0, metadata={"help": "paper/floor (and exit=tau): threshold constant c of τ = c/k (authors: 10)"})
+        sigma: float | None = field(default=None, metadata={"help": "std (m) of the detection Gaussian; derived: default from the calibration"})
+        epsilon: float = field(default=0.3, metadata={"help": "floor model only: floor ε of D"})
+        recall: float | None = field(default=None, metadata={"help": "override the calibrated recall r for every class"})
+        fp_rate: float | None = field(default=None, metadata={"help": "override the calibrated false-positive rate f per frame for every class"})
+        f1: float | None = field(default=None, metadata={"help": "paper/floor: force one F1 for every class"})
 
         def __post_init__(self) -> None:
             if self.model not in MODELS:
