@@ -174,6 +174,12 @@ class _PoolRun:
             p.join(5)
 
 
+def _ray_crashed(exc: BaseException) -> WorkerCrashed:
+    first = (str(exc).strip().splitlines() or [""])[0][:200]
+    return WorkerCrashed(f"a Ray worker died ({type(exc).__name__}: {first}) - a node lost, killed or out of "
+                         "memory; the finished episodes are saved, rerun with --resume")
+
+
 class _RayRun:
     def __init__(self, tasks, payload, scenes, workers: int | None, address: str) -> None:
         try:
@@ -203,7 +209,19 @@ class _RayRun:
         self.workers = n
 
     def __iter__(self):
-        return self.it
+        """Results as they finish; a dead actor or node stops the run with one line.
+
+        Ray's pool hands a dead actor's error back as the result (or raises it); either way
+        the episodes finished before are on disk and ``--resume`` continues on the nodes
+        that are left.
+        """
+        try:
+            for res in self.it:
+                if isinstance(res, BaseException):
+                    raise _ray_crashed(res)
+                yield res
+        except self.ray.exceptions.RayError as exc:
+            raise _ray_crashed(exc) from None
 
     def close(self, ok: bool) -> None:
         try:
