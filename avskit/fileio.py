@@ -33,3 +33,35 @@ def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)
     return mask
+
+
+def check_output(path: str | Path, folder: bool = False) -> None:
+    """Refuse, before any work, an output that cannot be written (one-line AvskitError).
+
+    ``path`` is the file (or, with ``folder``, the folder) a command will create. Checks
+    that it is not in the way (a folder where a file goes, or the reverse), that its
+    nearest existing ancestor is a folder, and that a file can really be created there
+    (a probe file, created and removed: permission bits alone miss a read-only file
+    system, ``/sys``, or root's exemptions).
+    """
+    from .errors import AvskitError
+
+    path = Path(path)
+    if path.exists():
+        if folder and not path.is_dir():
+            raise AvskitError(f"output {path} exists and is not a folder")
+        if not folder and path.is_dir():
+            raise AvskitError(f"output {path} is a folder, not a file")
+        if not folder and not os.access(path, os.W_OK):
+            raise AvskitError(f"cannot write {path}: permission denied")
+    base = path if (folder and path.is_dir()) else path.parent
+    while not base.exists():
+        base = base.parent
+    if not base.is_dir():
+        raise AvskitError(f"cannot write {path}: {base} is a file, not a folder")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".avskit-write-test-", dir=base)
+    except OSError as exc:
+        raise AvskitError(f"cannot write {path}: {exc.strerror or exc} ({base})") from None
+    os.close(fd)
+    os.unlink(probe)

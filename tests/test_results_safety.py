@@ -345,3 +345,20 @@ def test_killed_at_several_points_resumes_to_the_uninterrupted_result(tmp_path):
     assert fx.sorted_lines(ep) == full
     statuses = [r["status"] for r in json.loads((out / "run.json").read_text())["runs"]]
     assert statuses == ["killed", "killed", "finished"]
+
+
+def test_every_command_refuses_an_unwritable_output_first(tmp_path):
+    """viz, scenes and detectors check their --out before any work, like eval."""
+    (tmp_path / "file").write_text("x")
+    under_file = tmp_path / "file" / "x"
+    commands = [
+        ["viz", "--scene", "t_easy_1", "--target", "1", "--out", str(under_file), "--plugin", fx.PLUGIN],
+        ["scenes", "show", "easy", "--out", str(under_file / "map.png")],
+        ["scenes", "generate", "--out", str(under_file)],
+        ["detectors", "calibrate", "-d", "gt", "--scenes", "easy", "--out", str(under_file / "c.json")],
+        ["detectors", "train", "tdid", "--scenes", "easy", "--out", str(_unwritable_dir(tmp_path) / "c.pt")],
+    ]
+    for args in commands:
+        t0 = time.time()
+        line = _one_line_error(CliRunner().invoke(fx._cli(), args))
+        assert line.startswith("error: cannot write") and time.time() - t0 < 10, (args, line)

@@ -55,6 +55,9 @@ def calibrate(
     from ..calibration import calibrate as run_calibration, write_calibration
     from ..registry import get_registry, parse_option_pairs
 
+    from ..fileio import check_output
+
+    check_output(out)  # before hours of frames
     det = get_registry().create("detector", detector, parse_option_pairs(option))
     names = _scene_names(scenes)
     console = _console()
@@ -123,6 +126,9 @@ def train(
     """Train a TDID network on scenes' frames and target views and save a checkpoint."""
     if detector != "tdid":
         raise AvskitError(f"only 'tdid' can be trained, got {detector!r}")
+    from ..fileio import check_output
+
+    check_output(out)  # before training
     from avskit_detectors.tdid import require_torch
 
     torch = require_torch()

@@ -195,8 +195,10 @@ def register(app: typer.Typer) -> None:
             from ..episode import episode_seed
             from ..evaluation import EvalConfig, _register_plugins, plan_methods
             from ..registry import parse_option_pairs
+            from ..fileio import check_output
             from ..viz import visualise_episode
 
+            check_output(out, folder=True)  # before the episode runs
             _register_plugins(plugin)
             slot_opts = _slot_options(opt)
             det_opts = {**slot_opts.pop("detector", {}), **parse_option_pairs(detector_opt)}

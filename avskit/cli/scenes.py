@@ -108,6 +108,9 @@ def generate(
     target = Path(out).expanduser() / scene_name
     if target.exists() and not overwrite:
         raise AvskitError(f"{target} exists (use --overwrite to replace it)")
+    from ..fileio import check_output
+
+    check_output(target, folder=True)  # before generating
     from rich.console import Console
 
     err = Console(stderr=True)
@@ -138,8 +141,10 @@ def show(
     start: Optional[int] = typer.Option(None, "--start", help="Start pose drawn with its heading."),
 ) -> None:
     """Draw the top-down map (like the paper's Fig. 4) or, with --frame, one RGB-D frame with GT boxes."""
+    from ..fileio import check_output
     from avskit_scenes.show import draw_frame, draw_map
 
+    check_output(out)
     sc = resolve_scene(scene, dataset_root)
     if frame is not None:
         path = draw_frame(sc, frame, out)

@@ -297,9 +297,12 @@ def check_writable(out: Path) -> None:
             if not parent.is_dir():
                 raise ResultsError(f"--out {out} cannot be created: {parent} is a file, not a folder")
             break
-    target = out if out.exists() else next((p for p in out.parents if p.exists()), Path("."))
-    if not os.access(target, os.W_OK | os.X_OK):
-        raise ResultsError(f"--out {out} is not writable (no write permission on {target})")
+    from ..fileio import check_output
+
+    try:
+        check_output(out, folder=True)  # a real probe file: permission bits miss /sys, read-only mounts
+    except AvskitError as exc:
+        raise ResultsError(f"--out {out} is not writable: {exc}") from None
     for name in (EPISODES_FILE, RUN_FILE):
         if (out / name).exists() and not os.access(out / name, os.W_OK):
             raise ResultsError(f"--out {out} is not writable (no write permission on {out / name})")
