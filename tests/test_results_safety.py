@@ -362,3 +362,26 @@ def test_every_command_refuses_an_unwritable_output_first(tmp_path):
         t0 = time.time()
         line = _one_line_error(CliRunner().invoke(fx._cli(), args))
         assert line.startswith("error: cannot write") and time.time() - t0 < 10, (args, line)
+
+
+def test_run_json_is_finalised_on_a_full_disk(tmp_path, monkeypatch):
+    """No room for run.json's temporary copy: it is rewritten in place, not left "running"."""
+    import errno
+
+    from avskit.evaluation import run as run_module
+    from avskit.evaluation import run_eval
+
+    real = run_module._write_json_atomic
+    calls = []
+
+    def full_after_first(path, obj):
+        calls.append(path)
+        if len(calls) > 1:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(path, obj)
+
+    monkeypatch.setattr(run_module, "_write_json_atomic", full_after_first)
+    out = tmp_path / "o"
+    r = run_eval(fx.config(max_episodes=1), out, workers=1, progress=False)
+    run = json.loads((out / "run.json").read_text())["runs"][-1]
+    assert len(calls) == 2 and run["status"] == "finished" and run["done"] == r.total

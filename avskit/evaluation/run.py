@@ -25,7 +25,7 @@ from .plan import _difficulty_from_name, _plugin_paths, _register_plugins, episo
 from .progress import _progress
 from .signals import interrupts_deferred
 from .store import (CONFIG_FIELD, EPISODES_FILE, FOREIGN, HOLDER_FILE, LOCK_FILE, RUN_FILE, JsonlWriter,
-                    ResultsError, _write_json_atomic, check_writable, load_run_info, prepare_output, read_episodes,
+                    ResultsError, _json_default, _write_json_atomic, check_writable, load_run_info, prepare_output, read_episodes,
                     record_key, repair_episodes, writer_lock)
 
 
@@ -200,7 +200,10 @@ def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, 
     this_run = {"started_utc": started, "command": command if command is not None else sys.argv,
                 "backend": "ray" if ray_address else ("inprocess" if n_workers == 1 else "process-pool"),
                 "ray_address": ray_address, "workers": n_workers if not ray_address else workers,
-                "resume": resume, "skipped": skipped, "todo": len(todo), "status": "running"}
+                "resume": resume, "skipped": skipped, "todo": len(todo), "status": "running",
+                # placeholders for the final values: run.json keeps its size (see _write_run_json)
+                "done": 0, "wall_s": 0.0, "setup_s": 0.0, "run_s": 0.0, "episodes_per_s": 0.0,
+                "finished_utc": started}
     payload = {"plans": plans, "max_moves": config.max_moves, "dataset_root": config.dataset_root,
                "plugins": list(config.plugins), "plugin_paths": _plugin_paths(config.plugins)}
     if skipped:
@@ -285,8 +288,24 @@ def _with_config_id(line: str, cid: str) -> str:
 
 
 def _write_run_json(path: Path, info: dict) -> None:
+    """Replace run.json atomically; on a full disk (no room for the temporary copy) rewrite
+    it in place, which needs no new space when the new text is about as long as the old
+    (the "running" entry already holds every field the final one has)."""
+    import errno
+
     try:
         _write_json_atomic(path, info)
+        return
     except OSError as exc:
-        raise ResultsError(f"cannot write {path}: {exc.strerror or exc}; the episodes on disk are kept, "
-                           "fix the folder and rerun with --resume") from None
+        first = exc
+    if first.errno in (errno.ENOSPC, errno.EDQUOT) and path.exists():
+        try:
+            data = (json.dumps(info, indent=2, default=_json_default) + "\n").encode()
+            with open(path, "r+b") as f:
+                f.write(data)
+                f.truncate()
+            return
+        except OSError:
+            pass
+    raise ResultsError(f"cannot write {path}: {first.strerror or first}; the episodes on disk are kept, "
+                       "fix the folder and rerun with --resume") from None
