@@ -24,7 +24,7 @@ from .executors import EpisodeFailed, _PoolRun, _RayRun, _results_inprocess
 from .plan import _difficulty_from_name, _plugin_paths, _register_plugins, episode_list, plan_methods
 from .progress import _progress
 from .signals import interrupts_deferred
-from .store import (CONFIG_FIELD, EPISODES_FILE, FOREIGN, HOLDER_FILE, LOCK_FILE, RUN_FILE, JsonlWriter,
+from .store import (CONFIG_FIELD, EPISODES_FILE, FOREIGN, TORN, HOLDER_FILE, LOCK_FILE, RUN_FILE, JsonlWriter,
                     ResultsError, _json_default, _write_json_atomic, check_writable, load_run_info, prepare_output, read_episodes,
                     record_key, repair_episodes, writer_lock)
 
@@ -78,16 +78,16 @@ def run_eval(config: EvalConfig, out: str | Path, *, workers: int | None = None,
     out = Path(out)
     check_writable(out)  # refuse early, before any work
     created = not out.exists()
-    try:
-        with writer_lock(out, command):  # a second writer stops here, naming this one
+    with writer_lock(out, command):  # a second writer stops here, naming this one
+        try:
             prepare_output(out, resume, overwrite, check_only=True)  # delete nothing yet
             return _run_locked(config, out, workers=workers, ray_address=ray_address, resume=resume,
                                overwrite=overwrite, progress=progress, command=command,
                                on_result=on_result, log=log)
-    except BaseException:
-        if created:
-            _remove_if_unused(out)
-        raise
+        except BaseException:
+            if created:  # still under our lock: no other writer can be using it
+                _remove_if_unused(out)
+            raise
 
 
 def _remove_if_unused(out: Path) -> None:
@@ -133,7 +133,7 @@ def _check_resume(out: Path, fingerprint: dict, ids: dict[str, str], say) -> tup
         say(f"resume: {problem}; it is replaced (no records depend on it)")
     if ef.n_skipped:
         repair_episodes(ef)
-        moved = ef.n_skipped - ef.count("incomplete last line")
+        moved = ef.n_skipped - ef.count(TORN)
         say(f"resume: {ef.describe_skipped()}" + (f"; moved to {ep_path.name}.removed" if moved else ""))
     return run_info, ef.records
 

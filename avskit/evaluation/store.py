@@ -386,6 +386,11 @@ def writer_lock(out: Path, command: list[str] | None = None) -> Iterator[bool]:
         raise ResultsError(f"{out} is being written by another avskit eval ({who}); wait for it to finish "
                            "or use another --out") from None
     except OSError as exc:
+        if created:
+            try:
+                out.rmdir()
+            except OSError:
+                pass
         raise ResultsError(f"cannot write to --out {out}: {_os_reason(exc)}") from None
     try:
         try:
