@@ -136,11 +136,11 @@ def register(app: typer.Typer) -> None:
             raise typer.Exit(130)
         except OSError as exc:  # a full disk or an unwritable folder met outside the results store
             _fail_os(exc)
-        typer.echo(f"done: {result.done} episodes in {_fmt_time(result.run_s)} "
-                   f"({result.episodes_per_s:.2f} episodes/s); wall time {_fmt_time(result.wall_s)} "
-                   f"including {_fmt_time(result.setup_s)} setup (scenes, components)"
-                   + (f"; {result.skipped} were already done" if result.skipped else ""), err=True)
-        try:
+        try:  # from here on every episode is saved: a Ctrl-C still gets the summary
+            typer.echo(f"done: {result.done} episodes in {_fmt_time(result.run_s)} "
+                       f"({result.episodes_per_s:.2f} episodes/s); wall time {_fmt_time(result.wall_s)} "
+                       f"including {_fmt_time(result.setup_s)} setup (scenes, components)"
+                       + (f"; {result.skipped} were already done" if result.skipped else ""), err=True)
             _report(out, plots, as_json, result.records)
         except KeyboardInterrupt:
             _report_after_interrupt(out)
