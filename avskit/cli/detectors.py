@@ -64,6 +64,9 @@ def calibrate(
     from ..calibration import calibrate as run_calibration, write_calibration
     from ..registry import get_registry, parse_option_pairs
 
+    from ..fileio import check_output
+
+    check_output(out)  # before hours of frames
     det = get_registry().create("detector", detector, parse_option_pairs(option))
     if coco is not None:  # fail before the detector runs, not after
         from ..coco import DetectionRecorder, require_pycocotools

@@ -143,11 +143,11 @@ def register(app: typer.Typer) -> None:
             raise typer.Exit(130)
         except OSError as exc:  # a full disk or an unwritable folder met outside the results store
             _fail_os(exc)
-        typer.echo(f"done: {result.done} episodes in {_fmt_time(result.run_s)} "
-                   f"({result.episodes_per_s:.2f} episodes/s); wall time {_fmt_time(result.wall_s)} "
-                   f"including {_fmt_time(result.setup_s)} setup (scenes, components)"
-                   + (f"; {result.skipped} were already done" if result.skipped else ""), err=True)
-        try:
+        try:  # from here on every episode is saved: a Ctrl-C still gets the summary
+            typer.echo(f"done: {result.done} episodes in {_fmt_time(result.run_s)} "
+                       f"({result.episodes_per_s:.2f} episodes/s); wall time {_fmt_time(result.wall_s)} "
+                       f"including {_fmt_time(result.setup_s)} setup (scenes, components)"
+                       + (f"; {result.skipped} were already done" if result.skipped else ""), err=True)
             _report(out, plots, as_json, result.records)
         except KeyboardInterrupt:
             _report_after_interrupt(out)
@@ -202,8 +202,10 @@ def register(app: typer.Typer) -> None:
             from ..episode import episode_seed
             from ..evaluation import EvalConfig, _register_plugins, plan_methods
             from ..registry import parse_option_pairs
+            from ..fileio import check_output
             from ..viz import visualise_episode
 
+            check_output(out, folder=True)  # before the episode runs
             _register_plugins(plugin)
             slot_opts = _slot_options(opt)
             det_opts = {**slot_opts.pop("detector", {}), **parse_option_pairs(detector_opt)}

@@ -24,8 +24,8 @@ from .executors import EpisodeFailed, _PoolRun, _RayRun, _results_inprocess
 from .plan import _difficulty_from_name, _plugin_paths, _register_plugins, episode_list, plan_methods
 from .progress import _progress
 from .signals import interrupts_deferred
-from .store import (CONFIG_FIELD, EPISODES_FILE, FOREIGN, HOLDER_FILE, LOCK_FILE, RUN_FILE, JsonlWriter,
-                    ResultsError, _write_json_atomic, check_writable, load_run_info, prepare_output, read_episodes,
+from .store import (CONFIG_FIELD, EPISODES_FILE, FOREIGN, TORN, HOLDER_FILE, LOCK_FILE, RUN_FILE, JsonlWriter,
+                    ResultsError, _json_default, _write_json_atomic, check_writable, load_run_info, prepare_output, read_episodes,
                     record_key, repair_episodes, writer_lock)
 
 
@@ -78,16 +78,16 @@ def run_eval(config: EvalConfig, out: str | Path, *, workers: int | None = None,
     out = Path(out)
     check_writable(out)  # refuse early, before any work
     created = not out.exists()
-    try:
-        with writer_lock(out, command):  # a second writer stops here, naming this one
+    with writer_lock(out, command):  # a second writer stops here, naming this one
+        try:
             prepare_output(out, resume, overwrite, check_only=True)  # delete nothing yet
             return _run_locked(config, out, workers=workers, ray_address=ray_address, resume=resume,
                                overwrite=overwrite, progress=progress, command=command,
                                on_result=on_result, log=log)
-    except BaseException:
-        if created:
-            _remove_if_unused(out)
-        raise
+        except BaseException:
+            if created:  # still under our lock: no other writer can be using it
+                _remove_if_unused(out)
+            raise
 
 
 def _remove_if_unused(out: Path) -> None:
@@ -133,7 +133,7 @@ def _check_resume(out: Path, fingerprint: dict, ids: dict[str, str], say) -> tup
         say(f"resume: {problem}; it is replaced (no records depend on it)")
     if ef.n_skipped:
         repair_episodes(ef)
-        moved = ef.n_skipped - ef.count("incomplete last line")
+        moved = ef.n_skipped - ef.count(TORN)
         say(f"resume: {ef.describe_skipped()}" + (f"; moved to {ep_path.name}.removed" if moved else ""))
     return run_info, ef.records
 
@@ -209,7 +209,10 @@ def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, 
     this_run = {"started_utc": started, "command": command if command is not None else sys.argv,
                 "backend": "ray" if ray_address else ("inprocess" if n_workers == 1 else "process-pool"),
                 "ray_address": ray_address, "workers": n_workers if not ray_address else workers,
-                "resume": resume, "skipped": skipped, "todo": len(todo), "status": "running"}
+                "resume": resume, "skipped": skipped, "todo": len(todo), "status": "running",
+                # placeholders for the final values: run.json keeps its size (see _write_run_json)
+                "done": 0, "wall_s": 0.0, "setup_s": 0.0, "run_s": 0.0, "episodes_per_s": 0.0,
+                "finished_utc": started}
     payload = {"plans": plans, "max_moves": config.max_moves, "dataset_root": config.dataset_root,
                "plugins": list(config.plugins), "plugin_paths": _plugin_paths(config.plugins)}
     if skipped:
@@ -294,8 +297,24 @@ def _with_config_id(line: str, cid: str) -> str:
 
 
 def _write_run_json(path: Path, info: dict) -> None:
+    """Replace run.json atomically; on a full disk (no room for the temporary copy) rewrite
+    it in place, which needs no new space when the new text is about as long as the old
+    (the "running" entry already holds every field the final one has)."""
+    import errno
+
     try:
         _write_json_atomic(path, info)
+        return
     except OSError as exc:
-        raise ResultsError(f"cannot write {path}: {exc.strerror or exc}; the episodes on disk are kept, "
-                           "fix the folder and rerun with --resume") from None
+        first = exc
+    if first.errno in (errno.ENOSPC, errno.EDQUOT) and path.exists():
+        try:
+            data = (json.dumps(info, indent=2, default=_json_default) + "\n").encode()
+            with open(path, "r+b") as f:
+                f.write(data)
+                f.truncate()
+            return
+        except OSError:
+            pass
+    raise ResultsError(f"cannot write {path}: {first.strerror or first}; the episodes on disk are kept, "
+                       "fix the folder and rerun with --resume") from None

@@ -45,6 +45,9 @@ def train(
     """Train a TDID network on scenes' frames and target views and save a checkpoint."""
     if detector != "tdid":
         raise AvskitError(f"only 'tdid' can be trained, got {detector!r}")
+    from avskit.fileio import check_output
+
+    check_output(out)  # before training
     from .tdid import require_torch
 
     torch = require_torch()
