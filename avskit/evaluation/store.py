@@ -23,6 +23,8 @@ RUN_FILE = "run.json"
 #: files ``--overwrite`` removes (never anything else in the directory)
 OUTPUT_FILES = (EPISODES_FILE, RUN_FILE, "summary.md", "summary.csv",
                 "fig_success_by_path_length.png", "fig_errors.png")
+#: the AVDB submission files (``submission_<method>.json``) ``--overwrite`` also removes
+SUBMISSION_GLOB = "submission_*.json"
 
 
 class ResultsError(AvskitError):
@@ -324,6 +326,8 @@ def prepare_output(out: Path, resume: bool, overwrite: bool, check_only: bool = 
     if existing and overwrite and not resume:
         for name in OUTPUT_FILES:
             (out / name).unlink(missing_ok=True)
+        for f in out.glob(SUBMISSION_GLOB):  # one per method: the old run's methods may differ
+            f.unlink(missing_ok=True)
     out.mkdir(parents=True, exist_ok=True)
 
 
