@@ -245,6 +245,7 @@ class AVSEnv(gymnasium.Env):
         rng = np.random.default_rng(self.episode_seed)
         self._rng = rng
         self._ep = EpisodeEnv(sc, target, start, self.detector, self.max_moves)
+        self._ep.illegal = False  # the runner refuses impossible moves; a policy's is recorded here
         self.detector.reset(sc, target, rng)
         self._history = []
         self._n_detected = 0
@@ -297,7 +298,13 @@ class AVSEnv(gymnasium.Env):
             nxt = int(ep.scene.next_pose[ep.pose, a])
             revisit = nxt < 0 or bool(ep.visited[nxt])  # an impossible move stays put: a revisit
             before = ep.pose
-            ep.step(a)
+            if nxt < 0:  # a policy's impossible move: the protocol's failure (or "stay"); it costs a move
+                ep.moves_left -= 1
+                ep.actions.append(a)
+                ep.poses.append(ep.pose)
+                ep.illegal = True
+            else:
+                ep.step(a)
             reward += r.revisit if revisit else r.move
             if r.progress:
                 d0, d1 = (self.scene.shortest_path_length(self.target, p) for p in (before, ep.pose))
