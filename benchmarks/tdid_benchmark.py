@@ -27,7 +27,7 @@ def _records(out: Path) -> list[str]:
     lines = []
     for line in (out / "episodes.jsonl").read_text().splitlines():
         d = json.loads(line)
-        for volatile in ("run", "config_fingerprint", "fingerprint"):
+        for volatile in ("config_id",):  # differs with the detector option cache=false by design
             d.pop(volatile, None)
         lines.append(json.dumps(d, sort_keys=True))
     return sorted(lines)
@@ -71,11 +71,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"scenes {len(names)}, methods {len(methods)}, workers {args.workers or os.cpu_count()}")
         cold = run("cold cache", args.workers, {})
         warm = run("warm cache", args.workers, {})
-        ok = _records(cold) == _records(warm)
+        runs = {"cold": _records(cold), "warm": _records(warm)}
         if args.check:
-            plain = run("no cache", args.workers, {"cache": "false"})
-            one = run("warm cache, 1 worker", 1, {})
-            ok = ok and _records(cold) == _records(plain) == _records(one)
+            runs["no cache"] = _records(run("no cache", args.workers, {"cache": "false"}))
+            runs["1 worker"] = _records(run("warm cache, 1 worker", 1, {}))
+        ok = True
+        for label, recs in runs.items():
+            if recs != runs["cold"]:
+                ok = False
+                diff = next((a, b) for a, b in zip(runs["cold"], recs) if a != b) if len(recs) == len(runs["cold"]) \
+                    else (len(runs["cold"]), len(recs))
+                print(f"{label} differs from cold: {str(diff)[:400]}")
         print("records identical across runs:", "yes" if ok else "NO")
         return 0 if ok else 1
     finally:
