@@ -218,8 +218,9 @@ def bad_calibrations(tmp_path):
 
 def test_bad_calibration_file_in_eval_and_search(tmp_path, bad_calibrations):
     runner = CliRunner()
-    expect = {"binary": "binary", "nan": "classes.1.f1 = nan", "negative": "mean.f1 = -3",
-              "recall": "classes.1.recall = 1.5"}
+    expect = {"binary": "is not a text (JSON) file", "nan": "classes.1.f1 must be finite and in [0, 1], got nan",
+              "negative": "mean.f1 must be finite and in [0, 1], got -3",
+              "recall": "classes.1.recall must be finite and in [0, 1], got 1.5"}
     for name, path in bad_calibrations.items():
         out = tmp_path / f"out_{name}"
         res = runner.invoke(fx._cli(), ["eval", "--out", str(out), "--scenes", "t_easy_1",
