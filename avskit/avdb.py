@@ -63,15 +63,9 @@ class AVDBScene:
 
 
 def _read_json(path: Path):
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DatasetError(f"missing {path}") from None
-    except OSError as exc:
-        raise DatasetError(f"cannot read {path}: {exc.strerror or exc}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        where = f" at line {exc.lineno} column {exc.colno}" if isinstance(exc, json.JSONDecodeError) else ""
-        raise DatasetError(f"{path}: malformed JSON{where}") from None
+    from .fileio import read_json
+
+    return read_json(path, "AVD file")
 
 
 def read_avdb_scene(scene_dir: str | Path) -> AVDBScene:
@@ -152,16 +146,10 @@ class ScoreReport:
 
 def load_submission(path: str | Path) -> dict:
     """A submission file, checked for its shape; SubmissionError naming the file otherwise."""
+    from .fileio import read_json
+
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise SubmissionError(f"submission file not found: {path}") from None
-    except OSError as exc:
-        raise SubmissionError(f"cannot read {path}: {exc.strerror or exc}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        where = f" at line {exc.lineno} column {exc.colno}" if isinstance(exc, json.JSONDecodeError) else ""
-        raise SubmissionError(f"{path}: malformed JSON{where}") from None
+    data = read_json(path, "submission file", SubmissionError)
     if not isinstance(data, dict) or not data:
         raise SubmissionError(f"{path}: expected {{scene: {{target id: {{start image: [action ids]}}}}}}")
     for scene, targets in data.items():

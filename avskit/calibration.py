@@ -126,10 +126,6 @@ class Calibration:
     classes: dict[int, dict]  # per-class "search" statistics (may be empty: version-1 files)
     pooled: dict | None  # pooled "search" statistics
 
-    @property
-    def has_model(self) -> bool:
-        return self.pooled is not None
-
     def model(self, instance_id: int) -> DetectionModel:
         """The class's detection model (pooled values where the class has too few frames)."""
         if self.pooled is None:
@@ -196,19 +192,10 @@ def load_calibration(path: str | Path) -> Calibration:
     """Read and validate a calibration file; one-line :class:`DatasetError` naming the file
     and the field when it is missing, not JSON, or holds a value that is not a finite
     number in its range."""
+    from .fileio import read_json
+
     path = Path(path)
-    try:
-        data = json.loads(path.read_bytes().decode("utf-8"))
-    except FileNotFoundError:
-        raise DatasetError(f"calibration file not found: {path}") from None
-    except IsADirectoryError:
-        raise DatasetError(f"calibration file {path} is a directory") from None
-    except PermissionError:
-        raise DatasetError(f"calibration file {path}: permission denied") from None
-    except UnicodeDecodeError:
-        raise DatasetError(f"calibration file {path} is not a text (JSON) file") from None
-    except json.JSONDecodeError as exc:
-        raise DatasetError(f"calibration file {path}: malformed JSON at line {exc.lineno} column {exc.colno}") from None
+    data = read_json(path, "calibration file")
     if not isinstance(data, dict) or not isinstance(data.get("classes"), dict):
         raise DatasetError(f"calibration file {path}: expected an object with 'classes' (from `avskit detectors calibrate`)")
     per_f1: dict[int, float] = {}
@@ -334,7 +321,7 @@ def calibrate(detector, scenes, *, max_frames: int | None = None, seed: int = 0,
     for si, scene in enumerate(scenes):
         # one uniform sample of frames per scene, shared by its targets (a detector that
         # caches per-frame work, like tdid's backbone features, then computes it once)
-        frames = sample_frames(scene, -1, max_frames, np.random.default_rng([seed, si]))
+        frames = sample_frames(scene, max_frames, np.random.default_rng([seed, si]))
         for tid, target in sorted(scene.targets.items()):
             rng = np.random.default_rng([seed, si, tid])
             detector.reset(scene, target, rng)
@@ -349,7 +336,7 @@ def calibrate(detector, scenes, *, max_frames: int | None = None, seed: int = 0,
                             rows=rows, repeats=repeats)
 
 
-def sample_frames(scene, instance_id: int, max_frames: int | None, rng) -> "list[int]":
+def sample_frames(scene, max_frames: int | None, rng) -> "list[int]":
     """Poses to run on: all, or ``max_frames`` drawn uniformly without replacement.
 
     Uniform, so that precision and recall are both unbiased estimates of what the

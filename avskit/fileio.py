@@ -65,3 +65,28 @@ def check_output(path: str | Path, folder: bool = False) -> None:
         raise AvskitError(f"cannot write {path}: {exc.strerror or exc} ({base})") from None
     os.close(fd)
     os.unlink(probe)
+
+
+def read_json(path: str | Path, what: str = "file", error: type = None):
+    """The JSON content of a text file, or one line naming it: ``error`` (default
+    :class:`avskit.errors.DatasetError`) with "<what> not found: PATH", "<what> PATH is
+    a directory", "is not a text (JSON) file", "malformed JSON at line L column C", or
+    the OS error."""
+    import json
+
+    from .errors import DatasetError
+
+    error = error or DatasetError
+    path = Path(path)
+    try:
+        return json.loads(path.read_bytes().decode("utf-8"))
+    except FileNotFoundError:
+        raise error(f"{what} not found: {path}") from None
+    except IsADirectoryError:
+        raise error(f"{what} {path} is a directory") from None
+    except OSError as exc:
+        raise error(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise error(f"{what} {path} is not a text (JSON) file") from None
+    except json.JSONDecodeError as exc:
+        raise error(f"{what} {path}: malformed JSON at line {exc.lineno} column {exc.colno}") from None

@@ -59,29 +59,28 @@ def test_standard_particles_consistent_with_observation(tiny_scene):
     assert (p2 == p[0]).sum() >= 5  # the consistent tree particles are kept
 
 
-def test_standard_reinitialises_consistently_with_history(tiny_scene):
+def deprived_update(scene, **options):
+    """A standard belief's update after a detection no old particle is consistent with
+    (particle deprivation); returns (new particles, the detecting pose)."""
     rng = np.random.default_rng(3)
-    sb = get_registry().create("belief", "standard")
-    first = obs(tiny_scene, 0)
-    sb.reset(tiny_scene, first, rng)
+    sb = get_registry().create("belief", "standard", options)
+    first = obs(scene, 0)
+    sb.reset(scene, first, rng)
+    pose = int(np.flatnonzero(scene.L[:, 3] & ~scene.L[:, 0])[0])
+    sb.particles = np.full(10, int(np.flatnonzero(~scene.L[pose] & ~scene.L[0])[0]), np.int32)
+    o = obs(scene, pose, detected=True)
+    return sb.update(BeliefStep(0, o, (first, o), None), rng), pose
+
+
+def test_standard_reinitialises_consistently_with_history(tiny_scene):
     # a detection where no old particle is consistent → reinit over L[pose] ∩ ¬L[0]
-    pose = int(np.flatnonzero(tiny_scene.L[:, 3] & ~tiny_scene.L[:, 0])[0])
-    sb.particles = np.full(10, int(np.flatnonzero(~tiny_scene.L[pose] & ~tiny_scene.L[0])[0]), np.int32)
-    o = obs(tiny_scene, pose, detected=True)
-    p = sb.update(BeliefStep(0, o, (first, o), None), rng)
+    p, pose = deprived_update(tiny_scene)
     support = tiny_scene.L[pose] & ~tiny_scene.L[0]
     assert support[p].all() and len(p) == 512
 
 
 def test_standard_recovery_initial_forgets_what_was_seen(tiny_scene):
-    rng = np.random.default_rng(3)
-    sb = get_registry().create("belief", "standard", {"recovery": "initial"})
-    first = obs(tiny_scene, 0)
-    sb.reset(tiny_scene, first, rng)
-    pose = int(np.flatnonzero(tiny_scene.L[:, 3] & ~tiny_scene.L[:, 0])[0])
-    sb.particles = np.full(10, int(np.flatnonzero(~tiny_scene.L[pose] & ~tiny_scene.L[0])[0]), np.int32)
-    o = obs(tiny_scene, pose, detected=True)
-    p = sb.update(BeliefStep(0, o, (first, o), None), rng)
+    p, pose = deprived_update(tiny_scene, recovery="initial")
     # the paper's POMP: back to the uniform initial belief over all k locations
     assert len(p) == 512 and len(np.unique(p)) > tiny_scene.L[pose].sum()
     assert tiny_scene.L[0][p].any()  # includes locations already observed empty

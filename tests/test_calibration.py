@@ -54,9 +54,9 @@ def test_calibrate_counts_per_class_and_round_trips(tmp_path):
 
 def test_sample_frames_uniform_and_deterministic():
     s = tiny_scene(seed=0, frames=False)
-    a = sample_frames(s, 1, 20, np.random.default_rng(3))
-    assert a == sample_frames(s, 1, 20, np.random.default_rng(3))
-    assert len(set(a)) == 20 and sample_frames(s, 1, None, None) == list(range(s.n))
+    a = sample_frames(s, 20, np.random.default_rng(3))
+    assert a == sample_frames(s, 20, np.random.default_rng(3))
+    assert len(set(a)) == 20 and sample_frames(s, None, None) == list(range(s.n))
 
 
 # ---------------------------------------------------------------- CLI (in-process, a tiny scene source)

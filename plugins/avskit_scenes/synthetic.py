@@ -72,12 +72,10 @@ BENCHMARK_IMAGE_SIZE = (320, 180)
 
 
 def cache_root() -> Path:
-    """The per-user avskit cache folder (``$AVSKIT_CACHE``, ``$XDG_CACHE_HOME/avskit``, ``~/.cache/avskit``)."""
-    env = os.environ.get("AVSKIT_CACHE")
-    if env:
-        return Path(env).expanduser()
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg).expanduser() if xdg else Path.home() / ".cache") / "avskit"
+    """The per-user avskit cache folder (:func:`avskit.paths.cache_root`)."""
+    from avskit.paths import cache_root as root
+
+    return root()
 
 
 def code_key() -> str:

@@ -151,7 +151,8 @@ class ProbTermination(TerminationRule):
             self.sigma = o.sigma if o.sigma is not None else self.dm.sigma
             self.fired = np.zeros(self.k, dtype=bool)  # locations where a detection landed
             self._d2 = _sq_dists(self.locations)
-            self.near = self._d2 <= o.merge_radius ** 2
+            # 1.0 where two locations are within merge_radius: R's mass near each j is near @ R
+            self.near = (self._d2 <= o.merge_radius ** 2).astype(float)
             self.repeat_near = self._d2 <= REPEAT_RADIUS ** 2
         else:
             self.sigma = o.sigma if o.sigma is not None else 0.3
@@ -217,10 +218,9 @@ class ProbTermination(TerminationRule):
         fp = self.dm.fp_rate / n_fov
         if self.options.repeats == "sticky" and self.dm.repeat is not None and self.fired[self.repeat_near[m]].any():
             fp = max(fp, float(self.dm.repeat))
-        if self.options.scores:  # P(s | true) / P(s | false): scales the true-detection term
-            tp = r * self.dm.score_ratio(float(obs.detections[0].score))
-            return np.where(fov, tp * self._kernel(m, fov) + (1.0 - r) * fp, fp)
-        return np.where(fov, r * self._kernel(m, fov) + (1.0 - r) * fp, fp)
+        # the score's likelihood ratio P(s | true) / P(s | false) scales the true-detection term
+        lam = self.dm.score_ratio(float(obs.detections[0].score)) if self.options.scores else 1.0
+        return np.where(fov, lam * r * self._kernel(m, fov) + (1.0 - r) * fp, fp)
 
     def _paper_likelihood(self, obs: Observation) -> np.ndarray:
         fov = obs.fov
@@ -264,7 +264,7 @@ class ProbTermination(TerminationRule):
             score = self.R
             thr = self.tau
         else:
-            score = self.near.astype(float) @ self.R  # mass within merge_radius of each j
+            score = self.near @ self.R  # mass within merge_radius of each j
             thr = self.options.confidence
         inview = np.flatnonzero(obs.fov & (score >= thr))
         if inview.size == 0:
