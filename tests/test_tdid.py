@@ -36,6 +36,41 @@ def test_forward_shapes():
     assert m.embed_targets(views).shape == (2, 2, 16)
 
 
+def test_factored_head_is_the_forward_pass():
+    # corr/diff are linear before their ReLU: frame part + target part = forward (model.py)
+    torch.manual_seed(0)
+    m = TDID(TINY).eval()
+    img, views = _inputs(b=1, h=40, w=56)
+    with torch.no_grad():
+        for p in m.parameters():  # biases are 0 at init: make the test see them
+            p.add_(0.1 * torch.randn_like(p))
+        fs, emb = m.features(img), m.embed_targets(views)
+        cls, box = m(None, None, emb=emb, fs=fs)
+        fcls, fbox = m.factored_forward(fs, m.frame_head(fs), m.target_head(emb))
+    assert torch.allclose(cls, fcls, atol=1e-4, rtol=1e-4) and torch.allclose(box, fbox, atol=1e-4, rtol=1e-4)
+    assert cls.abs().max() > 0.1  # not a trivial comparison
+    # and the border (zero padding) is exact too: compare the corner anchors alone
+    assert torch.allclose(cls[0, :9], fcls[0, :9], atol=1e-4) and torch.allclose(cls[0, -9:], fcls[0, -9:], atol=1e-4)
+
+
+def test_detector_factored_head_matches_the_forward_pass(tmp_path, monkeypatch):
+    monkeypatch.setenv("AVSKIT_CACHE", str(tmp_path / "cache"))
+    s = tiny_scene(seed=0, width=160, height=90)
+    torch.manual_seed(0)
+    p = save_checkpoint(TDID(dict(TINY, image_width=160)), tmp_path / "ck.pt")
+    t = s.targets[1]
+    dets = {}
+    for factored in ("true", "false"):
+        det = get_registry().create("detector", "tdid", {"checkpoint": str(p), "min_score": "0",
+                                                         "factored_head": factored})
+        det.reset(s, t, np.random.default_rng(0))
+        dets[factored] = [det.detect(s, pose, t) for pose in range(3)]
+    for a, b in zip(dets["true"], dets["false"]):
+        assert len(a) == len(b) > 0
+        assert np.allclose([d.box for d in a], [d.box for d in b], atol=1e-2)
+        assert np.allclose([d.score for d in a], [d.score for d in b], atol=1e-5)
+
+
 def test_full_backbone_is_vgg16_bn_stride_16():
     m = TDID("full")
     convs = [x for x in m.features if isinstance(x, torch.nn.Conv2d)]

@@ -71,6 +71,7 @@ class TDIDDetector(Detector):
         threads: int = field(default=0, metadata={"help": "torch intra-op threads (0 = torch's default)"})
         cache: bool = field(default=True, metadata={"help": "keep detections in the on-disk cache shared by all processes (tdid/cache.py); results are bit-identical with and without it"})
         feature_frames: int = field(default=512, metadata={"help": "frames whose backbone features are kept in memory (target-independent: another target's query of the same frame skips the backbone); 0 = off"})
+        factored_head: bool = field(default=True, metadata={"help": "compute the detection head as a per-frame part plus a per-target part (the same network up to float rounding, half the work per frame and target; model.py); false = the network's forward pass as trained"})
 
     def __init__(self, options=None) -> None:
         super().__init__(options)
@@ -91,11 +92,18 @@ class TDIDDetector(Detector):
             path = Path(o.checkpoint) if o.checkpoint else DEFAULT_CHECKPOINT
             self.model, self.meta = core.load_checkpoint(path, backbone=o.backbone if o.checkpoint else None)
         # the target embedding does not depend on the frame: once per (scene, target)
-        self._views = ViewCache(self.name, lambda views: core.target_embedding(
-            self.model, core.views_tensor(views, self.model.config)))
-        self._core = core
+        self._views = ViewCache(self.name, self._embed)
+        self._core, self._torch = core, torch
         self._cache = self._make_cache(torch) if o.cache else None
         self._feature_lru: OrderedDict = OrderedDict()
+
+    def _embed(self, views):
+        """(embedding, factored target part or None) of a target's views."""
+        emb = self._core.target_embedding(self.model, self._core.views_tensor(views, self.model.config))
+        if not self.options.factored_head:
+            return emb, None
+        with self._torch.no_grad():
+            return emb, self.model.target_head(emb)
 
     def _make_cache(self, torch):
         import hashlib
@@ -110,7 +118,7 @@ class TDIDDetector(Detector):
         else:
             weights = file_sha256(Path(o.checkpoint) if o.checkpoint else DEFAULT_CHECKPOINT)
         settings = [CACHE_VERSION, weights, self.model.config, o.min_score, o.nms_iou, o.max_detections,
-                    torch.__version__]
+                    torch.__version__] + (["factored"] if o.factored_head else [])
         key = hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()).hexdigest()[:16]
         return DetectionCache(cache_root() / "detections" / "tdid", key)
 
@@ -128,28 +136,36 @@ class TDIDDetector(Detector):
         self._views.get(scene, target)
 
     def _frame_features(self, scene, pose: int):
-        """(frame shape, backbone features) of one frame, from a small in-memory LRU."""
+        """(frame shape, backbone features, factored frame part or None) of one frame, from
+        a small in-memory LRU."""
         key = (id(scene), pose)
         hit = self._feature_lru.get(key)
         if hit is not None and hit[0] is scene:
             self._feature_lru.move_to_end(key)
-            return hit[1], hit[2]
+            return hit[1:]
         bgr = scene.frames.bgr(pose)
-        value = (scene, bgr.shape[:2], self._core.frame_features(self.model, bgr))
+        feats = self._core.frame_features(self.model, bgr)
+        part = None
+        if self.options.factored_head:
+            with self._torch.no_grad():
+                part = self.model.frame_head(feats[0])
+        value = (scene, bgr.shape[:2], feats, part)
         if self.options.feature_frames > 0:
             self._feature_lru[key] = value
             while len(self._feature_lru) > self.options.feature_frames:
                 self._feature_lru.popitem(last=False)
-        return value[1], value[2]
+        return value[1:]
 
     def detect(self, scene, pose, target):
         hit = self._cache.get(scene, pose, target.instance_id) if self._cache is not None else None
         if hit is not None:
             boxes, scores, shape = hit
         else:
-            emb = self._views.get(scene, target)
-            shape, feats = self._frame_features(scene, int(pose))
+            emb, target_part = self._views.get(scene, target)
+            shape, feats, frame_part = self._frame_features(scene, int(pose))
+            factored = (frame_part, target_part) if self.options.factored_head else None
             boxes, scores = self._core.detect_boxes(self.model, None, None, emb=emb, features=feats,
+                                                    factored=factored,
                                                     min_score=self.options.min_score,
                                                     nms_iou=self.options.nms_iou,
                                                     max_detections=self.options.max_detections)

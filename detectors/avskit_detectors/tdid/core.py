@@ -74,16 +74,21 @@ def frame_features(model: TDID, bgr: np.ndarray) -> tuple[torch.Tensor, float, t
 @torch.no_grad()
 def detect_boxes(model: TDID, bgr: np.ndarray | None, views: torch.Tensor | None, *, min_score: float = 0.05,
                  nms_iou: float = 0.3, max_detections: int = 20, emb: torch.Tensor | None = None,
-                 features: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
+                 features: tuple | None = None, factored: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Boxes (n, 4) in ``bgr``'s pixels and target scores (n,), best first.
 
     ``emb`` (1, T, C): the target embedding from :func:`target_embedding` (the same for
     every frame), else computed from ``views``; ``features``: :func:`frame_features` of the
     frame (the same for every target), else computed from ``bgr``. Precomputed or not, the
-    arithmetic is the same, so are the results."""
+    arithmetic is the same, so are the results. ``factored`` = (``model.frame_head`` of the
+    features, ``model.target_head`` of the embedding): the head computed in its factored
+    form (:meth:`TDID.factored_forward`; equal up to float rounding, half the cost)."""
     cfg = model.config
     fs, s, (h, w) = features if features is not None else frame_features(model, bgr)
-    cls, box = model(None, None if emb is not None else views[None], emb=emb, fs=fs)
+    if factored is not None:
+        cls, box = model.factored_forward(fs, *factored)
+    else:
+        cls, box = model(None, None if emb is not None else views[None], emb=emb, fs=fs)
     hf, wf = model._feat_shape
     anchors = model.anchors(hf, wf)
     prob = torch.softmax(cls[0], dim=1)[:, 1]

@@ -149,6 +149,50 @@ class TDID(nn.Module):
         self._feat_shape = (hf, wf)
         return cls, box
 
+    # ------------------------------------------------------------------ factored head
+    # The correlation and difference branches are linear in the scene features before
+    # their ReLU, so the head can be split into a part that depends on the frame only and
+    # a part that depends on the target only (used at inference; ``forward`` is unchanged):
+    #
+    #   corr_conv(cat_i fs·e_i) = conv(fs, Σ_i W_i ⊙ e_i)        — one C→C conv per target
+    #                                                              instead of a T·C→C one;
+    #   diff_conv(cat_i fs − e_i) = conv(fs, Σ_i V_i) − conv(1, Σ_c Σ_i V_i[:, c] e_i[c])
+    #                                 └ per frame ┘      └ per target: a 1-channel conv of
+    #                                                      ones (exact at the zero-padded
+    #                                                      border too) ┘
+    #
+    # The same arithmetic up to float rounding (tests/test_tdid.py checks it); half the
+    # multiply-adds per (frame, target), which is what a benchmark pays for.
+
+    def frame_head(self, fs: torch.Tensor) -> torch.Tensor:
+        """The target-independent part of the difference branch for backbone features ``fs``."""
+        c, t = self.config["channels"], self.config["n_views"]
+        w = self.diff_conv.weight.view(c, t, c, 3, 3).sum(dim=1)
+        return F.conv2d(fs, w, self.diff_conv.bias, padding=1)
+
+    def target_head(self, emb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(correlation weights (C, C, 3, 3), difference offset kernel (C, 1, 3, 3)) of one
+        target embedding ``emb`` (1, T, C)."""
+        c, t = self.config["channels"], self.config["n_views"]
+        e = emb[0]  # (T, C)
+        wc = (self.corr_conv.weight.view(c, t, c, 3, 3) * e[None, :, :, None, None]).sum(dim=1)
+        wd = (self.diff_conv.weight.view(c, t, c, 3, 3) * e[None, :, :, None, None]).sum(dim=(1, 2))
+        return wc, wd[:, None]
+
+    def factored_forward(self, fs: torch.Tensor, frame_part: torch.Tensor,
+                         target_part: tuple[torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """``forward(None, None, emb, fs)`` from :meth:`frame_head` and :meth:`target_head` (batch 1)."""
+        wc, wd = target_part
+        corr = F.relu(F.conv2d(fs, wc, self.corr_conv.bias, padding=1))
+        ones = torch.ones((1, 1) + tuple(fs.shape[2:]), dtype=fs.dtype)
+        diff = F.relu(frame_part - F.conv2d(ones, wd, padding=1))
+        joint = F.relu(self.joint_conv(torch.cat([corr, diff], dim=1)))
+        b, _, hf, wf = joint.shape
+        cls = self.cls_head(joint).permute(0, 2, 3, 1).reshape(b, hf * wf * self.n_anchors, 2)
+        box = self.box_head(joint).permute(0, 2, 3, 1).reshape(b, hf * wf * self.n_anchors, 4)
+        self._feat_shape = (hf, wf)
+        return cls, box
+
     def anchors(self, hf: int, wf: int) -> torch.Tensor:
         """(Hf·Wf·A, 4) anchors in input-image pixels, in the heads' order."""
         s = float(self.config["stride"])
