@@ -91,8 +91,11 @@ def detect_boxes(model: TDID, bgr: np.ndarray | None, views: torch.Tensor | None
         cls, box = model(None, None if emb is not None else views[None], emb=emb, fs=fs)
     hf, wf = model._feat_shape
     anchors = model.anchors(hf, wf)
-    prob = torch.softmax(cls[0], dim=1)[:, 1]
-    top = torch.argsort(prob, descending=True)[: cfg["pre_nms"]]
+    # softmax over (background, target) = sigmoid of the logit difference; only anchors
+    # scoring ≥ min_score can survive, so only they are sorted (the same top pre_nms)
+    prob = torch.sigmoid(cls[0, :, 1] - cls[0, :, 0])
+    cand = torch.nonzero(prob >= min_score).flatten()
+    top = cand[torch.argsort(prob[cand], descending=True)[: cfg["pre_nms"]]]
     boxes = decode(anchors[top], box[0][top])
     boxes[:, 0::2] = boxes[:, 0::2].clamp(0, w - 1)
     boxes[:, 1::2] = boxes[:, 1::2].clamp(0, h - 1)
