@@ -70,7 +70,7 @@ class TDIDDetector(Detector):
         max_detections: int = field(default=10, metadata={"help": "at most this many boxes per frame"})
         threads: int = field(default=0, metadata={"help": "torch intra-op threads (0 = torch's default)"})
         cache: bool = field(default=True, metadata={"help": "keep detections in the on-disk cache shared by all processes (tdid/cache.py); results are bit-identical with and without it"})
-        feature_frames: int = field(default=512, metadata={"help": "frames whose backbone features are kept in memory (target-independent: another target's query of the same frame skips the backbone); 0 = off"})
+        feature_frames: int = field(default=2048, metadata={"help": "frames whose backbone features are kept in memory per process (target-independent: another target's query of the same frame skips the backbone; about 0.5 MB a frame with the small network on 320x180 frames, so 1 GB); 0 = off"})
         factored_head: bool = field(default=True, metadata={"help": "compute the detection head as a per-frame part plus a per-target part (the same network up to float rounding, half the work per frame and target; model.py); false = the network's forward pass as trained"})
 
     def __init__(self, options=None) -> None:
