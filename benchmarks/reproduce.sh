@@ -20,11 +20,11 @@ python benchmarks/tune_pd.py --detector sim --methods pomp-pd --max-episodes 30 
 for d in gt sim; do
   avskit eval --scenes benchmark --methods $M --detector $d --out "$R/$d" --plots
 done
-avskit eval --scenes benchmark --methods $M --detector tdid --max-episodes 30 --out "$R/tdid" --plots
+avskit eval --scenes benchmark --methods $M --detector tdid --out "$R/tdid" --plots
 
 # 4. ablations named in the report
 #    the paper's POMP without our recovery from particle deprivation
-for d in gt sim; do
+for d in gt sim tdid; do
   avskit eval --scenes benchmark --methods pomp,pomp-be --detector $d -o belief.recovery=initial --out "$R/$d-recovery-initial"
 done
 #    PD's likelihood: the paper's literal F1 rule (no deadline), beside the derived model

@@ -32,6 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--methods", default="pomp,pomp-pd,pomp-be-pd")
     ap.add_argument("--detector", default="sim")
     ap.add_argument("--grid", action="append", default=[], help="SLOT.NAME=V1,V2,... (repeatable)")
+    ap.add_argument("--set", action="append", default=[], help="SLOT.NAME=V held fixed in every setting (repeatable), "
+                    "e.g. detector.checkpoint=X.pt with termination.calibration=X.calibration.json")
     ap.add_argument("--max-episodes", type=int, default=None)
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--seed", type=int, default=0)
@@ -43,14 +45,16 @@ def main(argv: list[str] | None = None) -> int:
         axes.append([(key, v) for v in values.split(",")])
     scenes = [s for s in args.scenes.split(",") if s]
     methods = [m for m in args.methods.split(",") if m]
-    print(f"detector {args.detector}, scenes {','.join(scenes)}")
+    print(f"detector {args.detector}, scenes {','.join(scenes)}" + "".join(f", {f}" for f in args.set))
     print(f"{'setting':<48} {'method':<12} {'N':>5} {'SR':>6} {'APL':>6} {'SPL':>6} {'loc%':>6} {'dock%':>6} {'oth%':>6}")
     for combo in itertools.product(*axes) if axes else [()]:
         opts: dict[str, dict[str, str]] = {}
-        for key, v in combo:
+        for key, v in [tuple(f.split("=", 1)) for f in args.set] + list(combo):
             slot, _, name = key.partition(".")
             opts.setdefault(slot, {})[name] = v
-        cfg = EvalConfig(scenes=scenes, methods=methods, detector=args.detector, component_options=opts,
+        det_opts = opts.pop("detector", {})  # detector.NAME=V: the detector's options
+        cfg = EvalConfig(scenes=scenes, methods=methods, detector=args.detector, detector_options=det_opts,
+                         component_options=opts,
                          seed=args.seed, max_episodes=args.max_episodes)
         out = tempfile.mkdtemp(prefix="avskit-tune-")
         t0 = time.perf_counter()

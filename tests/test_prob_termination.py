@@ -282,3 +282,20 @@ def test_deadline_exits_at_the_most_probable_location(tiny_scene, tmp_path):
     assert ex.location == int(np.argmax(pd.R)) and not fov[ex.location]  # the misses moved mass out of view
     never = make_pd(tiny_scene, calibration=calib_file(tmp_path, recall=0.3, fp_rate=0.1), deadline=0)
     assert all(never.update(no_det(tiny_scene, 0)) is None for _ in range(50))
+
+
+def test_sticky_both_misses_wear_a_fired_place_down_by_1_minus_r_over_1_minus_rho(tiny_scene, tmp_path):
+    cal = calib_file(tmp_path, recall=0.5, fp_rate=0.2, sigma=0.2, repeat=0.4)
+    pd = make_pd(tiny_scene, calibration=cal, repeats="sticky-both", confidence=1.0)
+    pose = 0
+    m = int(np.flatnonzero(tiny_scene.L[pose])[0])
+    pd.update(det_at(tiny_scene, pose, m))
+    raw = pd._derived_likelihood(no_det(tiny_scene, pose))
+    r = pd.recall_in_view(no_det(tiny_scene, pose))
+    fov = tiny_scene.L[pose]
+    near = fov & pd.repeat_near[:, m]
+    assert near[m] and np.allclose(raw[near], (1 - r[near]) / (1 - 0.4))
+    assert np.allclose(raw[fov & ~near], 1 - r[fov & ~near]) and np.all(raw[~fov] == 1.0)
+    plain = make_pd(tiny_scene, calibration=cal, repeats="sticky", confidence=1.0)
+    plain.update(det_at(tiny_scene, pose, m))
+    assert np.allclose(plain._derived_likelihood(no_det(tiny_scene, pose))[fov], 1 - r[fov])

@@ -36,8 +36,12 @@ m is in view) (``fp_repeat.repeat``; an independent detector gives the rate of a
 place). ``repeats="sticky"`` uses it: at a location where a detection landed before, a
 new detection's false-positive likelihood is ρ instead of f/|F| (the look-alike is
 expected to fire again), so a repeat counts as evidence only by (r_j K + (1 − r_j)ρ)/ρ,
-not by r K/(f/|F|). ``repeats="independent"`` is the plain product of per-view
-likelihoods. What was measured and chosen is in ``docs/reproduction.md``.
+not by r K/(f/|F|). ``repeats="sticky-both"`` carries the same assumption over to
+misses: if the target is elsewhere, a look-alike that fired before stays silent in a view
+with probability 1 − ρ, so a miss near a place that fired is evidence (1 − r)/(1 − ρ)
+against it rather than 1 − r (the place is not worn down by the views in which a
+look-alike would have been silent too). ``repeats="independent"`` is the plain product
+of per-view likelihoods. What was measured and chosen is in ``docs/reproduction.md``.
 
 Scores (``scores=True``). A detection's score carries evidence: the calibration keeps a
 histogram of the scores of true and false positive observations, and the true-detection
@@ -84,6 +88,7 @@ from avskit.errors import OptionError
 from avskit.interfaces import Exit, Observation, TerminationRule
 
 MODELS = ("derived", "paper", "floor")
+REPEATS = ("sticky", "sticky-both", "independent")
 #: used when the detector has no calibration and none is given (a weak, honest default)
 GENERIC_MODEL = DetectionModel(recall=0.5, fp_rate=0.05, sigma=0.3, source="avskit generic default")
 
@@ -100,7 +105,7 @@ class ProbTermination(TerminationRule):
         calibration: str | None = field(default=None, metadata={"help": "calibration JSON (``avskit detectors calibrate``); default: the detector's own"})
         confidence: float = field(default=0.999, metadata={"help": "derived: posterior mass near a location in view that ends exploration"})
         merge_radius: float = field(default=0.5, metadata={"help": "derived: radius (m) within which posterior mass counts for one location"})
-        repeats: str = field(default="sticky", metadata={"help": "derived: repeated false positives: sticky (measured ρ) or independent"})
+        repeats: str = field(default="sticky", metadata={"help": "derived: repeated false positives: sticky (a repeat detection's FP likelihood is the measured ρ), sticky-both (also a miss near a place that fired: (1 − r)/(1 − ρ)) or independent"})
         scores: bool = field(default=True, metadata={"help": "derived: weigh a detection by its calibrated score likelihood ratio"})
         exit: str = field(default="", metadata={"help": "exit rule: posterior (``confidence``; derived's default) or tau (paper's c/k)"})
         deadline: int = field(default=150, metadata={"help": "after this many real moves without an exit, exit at the most probable location (so that the move limit is not spent searching; 0 = never)"})
@@ -114,8 +119,8 @@ class ProbTermination(TerminationRule):
         def __post_init__(self) -> None:
             if self.model not in MODELS:
                 raise OptionError(f"prob: model must be one of {', '.join(MODELS)}, got {self.model!r}")
-            if self.repeats not in ("sticky", "independent"):
-                raise OptionError(f"prob: repeats must be sticky or independent, got {self.repeats!r}")
+            if self.repeats not in REPEATS:
+                raise OptionError(f"prob: repeats must be one of {', '.join(REPEATS)}, got {self.repeats!r}")
             if self.exit not in ("", "posterior", "tau"):
                 raise OptionError(f"prob: exit must be posterior or tau, got {self.exit!r}")
             if self.exit == "posterior" and self.model != "derived":
@@ -212,11 +217,18 @@ class ProbTermination(TerminationRule):
         fov = obs.fov
         r = self.recall_in_view(obs)
         if not obs.detected:
-            return np.where(fov, 1.0 - r, 1.0)
+            d = np.where(fov, 1.0 - r, 1.0)
+            if self.options.repeats == "sticky-both" and self.dm.repeat is not None and self.fired.any():
+                # a look-alike that fired before fires again with ρ, so under "the target is
+                # elsewhere" a miss there has probability 1 − ρ: in view and near a fired
+                # place, a miss is evidence (1 − r)/(1 − ρ), not 1 − r
+                near_fired = fov & self.repeat_near[:, self.fired].any(axis=1)
+                d[near_fired] /= max(1.0 - float(self.dm.repeat), 1e-9)
+            return d
         m = int(obs.detections[0].location)
         n_fov = max(int(fov.sum()), 1)
         fp = self.dm.fp_rate / n_fov
-        if self.options.repeats == "sticky" and self.dm.repeat is not None and self.fired[self.repeat_near[m]].any():
+        if self.options.repeats != "independent" and self.dm.repeat is not None and self.fired[self.repeat_near[m]].any():
             fp = max(fp, float(self.dm.repeat))
         # the score's likelihood ratio P(s | true) / P(s | false) scales the true-detection term
         lam = self.dm.score_ratio(float(obs.detections[0].score)) if self.options.scores else 1.0
