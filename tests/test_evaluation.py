@@ -521,3 +521,19 @@ def test_dead_worker_stops_the_run_without_hanging(tmp_path):
     assert bad == 0 and all(r["target"] != 3 for r in recs)
     run = json.loads((tmp_path / "d" / "run.json").read_text())["runs"][-1]
     assert run["status"] == "failed"
+
+
+@pytest.mark.parametrize("numba_first", [False, True])
+def test_workers_cap_numba_threads(numba_first):
+    # a worker's numba team (the synthetic frame renderer) must not spin on the other
+    # workers' cores: limit_threads caps it whether numba is imported already or not
+    code = ("import os\n"
+            + ("import numba\n" if numba_first else "")
+            + "from avskit.evaluation.executors import limit_threads\n"
+            "limit_threads(1)\n"
+            "import numba\n"
+            "print(numba.get_num_threads())\n")
+    env = {k: v for k, v in os.environ.items() if k not in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "1"

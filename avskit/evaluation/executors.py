@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import pickle
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -90,18 +91,34 @@ def _watch_parent(ppid: int) -> None:
 
 
 #: thread-pool variables a worker sets (unless the user did) before torch or numpy start theirs
-THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS")
+
+
+def limit_threads(threads: int) -> None:
+    """Cap this process's thread pools (torch/BLAS OpenMP and numba's ``parallel=True``
+    kernels, e.g. the synthetic scenes' frame renderer) at ``threads``, unless the user
+    set the variables: before the libraries start their pools through the environment,
+    after that through numba's own call."""
+    for var in THREAD_ENV:
+        os.environ.setdefault(var, str(threads))
+    nb = sys.modules.get("numba")
+    if nb is not None:
+        try:
+            nb.set_num_threads(min(int(os.environ["NUMBA_NUM_THREADS"]), nb.config.NUMBA_NUM_THREADS))
+        except (ValueError, AttributeError):
+            pass
 
 
 def _init_pool_worker(payload: dict, scene_blobs: dict, threads: int = 1) -> None:
-    """Build the worker's components; ``threads`` = cores / workers for torch and BLAS.
+    """Build the worker's components; ``threads`` = cores / workers for torch, BLAS and numba.
 
     Without the limit every worker's torch (``tdid``) starts one OpenMP thread per core,
-    and N workers × N spinning threads on N cores ran a tdid evaluation ~10× slower.
+    and N workers × N spinning threads on N cores ran a tdid evaluation ~10× slower. The
+    same for numba: a worker rendering synthetic frames with a team of one thread per core
+    kept a second thread spinning at ~50 % of a core between frames.
     """
     global _WORKER
-    for var in THREAD_ENV:
-        os.environ.setdefault(var, str(threads))
+    limit_threads(threads)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
     _WORKER = _Worker(payload, scene_blobs)
