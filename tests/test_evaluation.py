@@ -529,7 +529,7 @@ def test_workers_cap_numba_threads(numba_first):
     # workers' cores: limit_threads caps it whether numba is imported already or not
     code = ("import os\n"
             + ("import numba\n" if numba_first else "")
-            + "from avskit.evaluation.executors import limit_threads\n"
+            + "from avskit.threads import limit_threads\n"
             "limit_threads(1)\n"
             "import numba\n"
             "print(numba.get_num_threads())\n")

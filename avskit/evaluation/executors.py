@@ -8,13 +8,13 @@ from __future__ import annotations
 import os
 import pickle
 import signal
-import sys
 import threading
 import time
 import traceback
 from typing import Any, Iterator
 
 from ..errors import AvskitError, MissingExtraError
+from ..threads import THREAD_ENV, limit_threads  # noqa: F401  (THREAD_ENV: re-exported by avskit.evaluation)
 from .plan import MethodPlan, Task, _register_plugins
 from .signals import sigint_blocked
 from .store import record_line
@@ -88,25 +88,6 @@ def _watch_parent(ppid: int) -> None:
         time.sleep(1.0)
         if os.getppid() != ppid:  # parent died (e.g. SIGKILL): do not linger
             os._exit(1)
-
-
-#: thread-pool variables a worker sets (unless the user did) before torch or numpy start theirs
-THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS")
-
-
-def limit_threads(threads: int) -> None:
-    """Cap this process's thread pools (torch/BLAS OpenMP and numba's ``parallel=True``
-    kernels, e.g. the synthetic scenes' frame renderer) at ``threads``, unless the user
-    set the variables: before the libraries start their pools through the environment,
-    after that through numba's own call."""
-    for var in THREAD_ENV:
-        os.environ.setdefault(var, str(threads))
-    nb = sys.modules.get("numba")
-    if nb is not None:
-        try:
-            nb.set_num_threads(min(int(os.environ["NUMBA_NUM_THREADS"]), nb.config.NUMBA_NUM_THREADS))
-        except (ValueError, AttributeError):
-            pass
 
 
 def _init_pool_worker(payload: dict, scene_blobs: dict, threads: int = 1) -> None:

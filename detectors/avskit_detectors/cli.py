@@ -34,7 +34,7 @@ def train(
     max_frames_per_scene: Optional[int] = typer.Option(None, help="Read at most this many frames per scene."),
     dataset_root: Optional[str] = typer.Option(None, help="AVD dataset root (for AVD scene names)."),
     init: Optional[str] = typer.Option(None, help="Start from this checkpoint (fine-tuning)."),
-    threads: int = typer.Option(0, help="torch threads (0 = default)."),
+    threads: int = typer.Option(0, help="torch and numba threads (0 = default)."),
     image_width: Optional[int] = typer.Option(None, help="Network input width (default: the config's; small 320, full 960)."),
     hard_negatives: int = typer.Option(0, min=0, help="Online hard-negative mining: add the CE of this many top-scoring non-target anchors per image (0 = off)."),
     hard_weight: float = typer.Option(1.0, min=0.0, help="Weight of the hard-negative term."),
@@ -55,6 +55,9 @@ def train(
 
     fast_cpu_math(torch)
     if threads > 0:
+        from avskit.threads import limit_threads
+
+        limit_threads(threads)
         torch.set_num_threads(threads)
     from .tdid.model import CONFIGS
     from .tdid.train import train as run_training

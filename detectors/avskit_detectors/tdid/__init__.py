@@ -68,7 +68,7 @@ class TDIDDetector(Detector):
         min_score: float = field(default=0.05, metadata={"help": "boxes scoring below this are dropped"})
         nms_iou: float = field(default=0.3, metadata={"help": "IoU of the final non-maximum suppression"})
         max_detections: int = field(default=10, metadata={"help": "at most this many boxes per frame"})
-        threads: int = field(default=0, metadata={"help": "torch intra-op threads (0 = torch's default)"})
+        threads: int = field(default=0, metadata={"help": "threads of torch and of numba's frame renderer (0 = the libraries' defaults); set 1 when several processes share the cores"})
         cache: bool = field(default=True, metadata={"help": "keep detections in the on-disk cache shared by all processes (tdid/cache.py); results are bit-identical with and without it"})
         feature_frames: int = field(default=2048, metadata={"help": "frames whose backbone features are kept in memory per process (target-independent: another target's query of the same frame skips the backbone; about 0.5 MB a frame with the small network on 320x180 frames, so 1 GB); 0 = off"})
         factored_head: bool = field(default=True, metadata={"help": "compute the detection head as a per-frame part plus a per-target part (the same network up to float rounding, half the work per frame and target; model.py); false = the network's forward pass as trained"})
@@ -84,6 +84,9 @@ class TDIDDetector(Detector):
         if o.backbone not in CONFIGS:
             raise OptionError(f"tdid.backbone must be one of {', '.join(CONFIGS)}, got {o.backbone!r}")
         if o.threads > 0:
+            from avskit.threads import limit_threads
+
+            limit_threads(o.threads)  # numba's frame renderer too (avskit/threads.py)
             torch.set_num_threads(o.threads)
         if o.checkpoint.lower() == "random":
             torch.manual_seed(0)
