@@ -154,7 +154,9 @@ class ProbTermination(TerminationRule):
         if o.model == "derived":
             self.dm = self._derived_model(calib, target, detector)
             self.sigma = o.sigma if o.sigma is not None else self.dm.sigma
-            self.fired = np.zeros(self.k, dtype=bool)  # locations where a detection landed
+            # locations within REPEAT_RADIUS of one where a detection landed (kept up to date
+            # in update(): a repeat there is expected from a look-alike)
+            self.near_fired = np.zeros(self.k, dtype=bool)
             self._d2 = _sq_dists(self.locations)
             # 1.0 where two locations are within merge_radius: R's mass near each j is near @ R
             self.near = (self._d2 <= o.merge_radius ** 2).astype(float)
@@ -218,17 +220,16 @@ class ProbTermination(TerminationRule):
         r = self.recall_in_view(obs)
         if not obs.detected:
             d = np.where(fov, 1.0 - r, 1.0)
-            if self.options.repeats == "sticky-both" and self.dm.repeat is not None and self.fired.any():
+            if self.options.repeats == "sticky-both" and self.dm.repeat is not None:
                 # a look-alike that fired before fires again with ρ, so under "the target is
                 # elsewhere" a miss there has probability 1 − ρ: in view and near a fired
                 # place, a miss is evidence (1 − r)/(1 − ρ), not 1 − r
-                near_fired = fov & self.repeat_near[:, self.fired].any(axis=1)
-                d[near_fired] /= max(1.0 - float(self.dm.repeat), 1e-9)
+                d[fov & self.near_fired] /= max(1.0 - float(self.dm.repeat), 1e-9)
             return d
         m = int(obs.detections[0].location)
         n_fov = max(int(fov.sum()), 1)
         fp = self.dm.fp_rate / n_fov
-        if self.options.repeats != "independent" and self.dm.repeat is not None and self.fired[self.repeat_near[m]].any():
+        if self.options.repeats != "independent" and self.dm.repeat is not None and self.near_fired[m]:
             fp = max(fp, float(self.dm.repeat))
         # the score's likelihood ratio P(s | true) / P(s | false) scales the true-detection term
         lam = self.dm.score_ratio(float(obs.detections[0].score)) if self.options.scores else 1.0
@@ -263,7 +264,7 @@ class ProbTermination(TerminationRule):
         else:
             self.R = np.full(self.k, 1.0 / self.k)
         if self.options.model == "derived" and obs.detected:
-            self.fired[int(obs.detections[0].location)] = True
+            self.near_fired |= self.repeat_near[int(obs.detections[0].location)]
         return self._exit(obs)
 
     def _exit(self, obs) -> Exit | None:

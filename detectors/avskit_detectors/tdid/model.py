@@ -142,6 +142,10 @@ class TDID(nn.Module):
         diff = torch.cat([fs - emb[:, i, :, None, None] for i in range(t)], dim=1)
         corr = F.relu(self.corr_conv(corr))
         diff = F.relu(self.diff_conv(diff))
+        return self._heads(corr, diff)
+
+    def _heads(self, corr: torch.Tensor, diff: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The fusion conv and the 1×1 heads on the two branches' outputs."""
         joint = F.relu(self.joint_conv(torch.cat([corr, diff], dim=1)))
         b, _, hf, wf = joint.shape
         cls = self.cls_head(joint).permute(0, 2, 3, 1).reshape(b, hf * wf * self.n_anchors, 2)
@@ -186,12 +190,7 @@ class TDID(nn.Module):
         corr = F.relu(F.conv2d(fs, wc, self.corr_conv.bias, padding=1))
         ones = torch.ones((1, 1) + tuple(fs.shape[2:]), dtype=fs.dtype)
         diff = F.relu(frame_part - F.conv2d(ones, wd, padding=1))
-        joint = F.relu(self.joint_conv(torch.cat([corr, diff], dim=1)))
-        b, _, hf, wf = joint.shape
-        cls = self.cls_head(joint).permute(0, 2, 3, 1).reshape(b, hf * wf * self.n_anchors, 2)
-        box = self.box_head(joint).permute(0, 2, 3, 1).reshape(b, hf * wf * self.n_anchors, 4)
-        self._feat_shape = (hf, wf)
-        return cls, box
+        return self._heads(corr, diff)
 
     def anchors(self, hf: int, wf: int) -> torch.Tensor:
         """(Hf·Wf·A, 4) anchors in input-image pixels, in the heads' order."""
