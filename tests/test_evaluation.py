@@ -311,6 +311,28 @@ def test_episode_list_protocol_and_sampling():
     assert by_method["a"] == by_method["b"]
 
 
+def test_scene_queues_keep_each_worker_to_its_scenes():
+    from avskit.evaluation.executors import SceneQueues
+    from avskit.evaluation.plan import Task
+
+    sizes = {"a": 6, "b": 4, "c": 3, "d": 1}  # episodes per scene
+    tasks = [Task("m", s, 0, i, i) for s, n in sizes.items() for i in range(n)]
+    q = SceneQueues(tasks, 2)
+    # the largest scene to the least loaded worker: {a, d} (7 episodes) and {b, c} (7)
+    assert [t.scene for t in q.queues[0]] == ["a"] * 6 + ["d"]
+    assert [t.scene for t in q.queues[1]] == ["b"] * 4 + ["c"] * 3
+    ran: dict[int, list] = {0: [], 1: []}
+    for w in [0, 1] * 3 + [1] * 5:  # worker 1 runs out first and then helps worker 0
+        ran[w].append(q.next(w))
+    assert [t.scene for t in ran[0]] == ["a", "a", "a"]
+    assert [t.scene for t in ran[1]] == ["b"] * 4 + ["c"] * 3 + ["d"]  # stolen from the end of 0's queue
+    left = []
+    while (t := q.next(0)) is not None:
+        left.append(t)
+    assert [t.scene for t in left] == ["a"] * 3 and q.next(1) is None
+    assert sorted(ran[0] + ran[1] + left, key=lambda t: (t.scene, t.start)) == tasks  # each task once
+
+
 def test_workers_1_and_2_identical(tmp_path):
     from avskit.evaluation import run_eval
 

@@ -11,6 +11,7 @@ import signal
 import threading
 import time
 import traceback
+from collections import deque
 from typing import Any, Iterator
 
 from ..errors import AvskitError, MissingExtraError
@@ -136,10 +137,51 @@ def _results_inprocess(tasks, payload, scenes) -> Iterator[tuple]:
         yield w.run(t)
 
 
+class SceneQueues:
+    """Which episode each worker runs next: every worker keeps to its own scenes.
+
+    A detector with per-frame state (``tdid`` keeps the backbone features of the frames it
+    saw, per process) does each frame's work once per process that sees the frame. Handing
+    out episodes in one shared order put every worker on every scene at once, so each frame
+    was computed by every worker, and a hard scene's ~3,000 frames crowded each other out of
+    the per-process memory. Here each worker gets whole scenes, the largest first to the
+    least loaded worker (by episode count), in the tasks' own order; a worker whose scenes
+    are done takes episodes from the end of the longest queue left (the scene its owner
+    would reach last). Which worker runs an episode never changes its record (one seed per
+    episode).
+    """
+
+    def __init__(self, tasks, workers: int) -> None:
+        by_scene: dict[str, list] = {}
+        for t in tasks:
+            by_scene.setdefault(t.scene, []).append(t)
+        loads = [0] * workers
+        owned: list[list[str]] = [[] for _ in range(workers)]
+        for name in sorted(by_scene, key=lambda n: -len(by_scene[n])):
+            w = loads.index(min(loads))
+            owned[w].append(name)
+            loads[w] += len(by_scene[name])
+        first = {t.scene: i for i, t in reversed(list(enumerate(tasks)))}
+        self.queues = [deque(t for name in sorted(names, key=first.get) for t in by_scene[name])
+                       for names in owned]
+
+    def next(self, worker: int):
+        """The next task for ``worker``, or None when no work is left anywhere."""
+        own = self.queues[worker]
+        if own:
+            return own.popleft()
+        longest = max(self.queues, key=len)
+        return longest.pop() if longest else None
+
+
 class _PoolRun:
-    """Local ``spawn`` process pool (``concurrent.futures``): unlike ``multiprocessing.Pool``
-    it fails loudly instead of hanging when a worker dies (OOM kill, segfault) or its
-    initializer raises."""
+    """Local ``spawn`` processes, one ``concurrent.futures`` executor each: unlike
+    ``multiprocessing.Pool`` it fails loudly instead of hanging when a worker dies (OOM
+    kill, segfault) or its initializer raises. Each process has its own executor so that
+    episodes can be routed to it by scene (:class:`SceneQueues`); ``PREFETCH`` episodes per
+    worker are in flight, so a worker never waits for the parent."""
+
+    PREFETCH = 2
 
     def __init__(self, tasks, payload, scenes, workers: int) -> None:
         import multiprocessing as mp
@@ -147,18 +189,32 @@ class _PoolRun:
 
         threads = max(1, (os.cpu_count() or 1) // workers)
         blobs = _scene_blobs(scenes)
+        self.queues = SceneQueues(tasks, workers)
+        self.inflight: dict = {}  # future -> worker index
         with sigint_blocked():  # workers are spawned by submit(): no Ctrl-C tracebacks from them
-            self.ex = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
-                                          initializer=_init_pool_worker, initargs=(payload, blobs, threads))
-            self.futures = [self.ex.submit(_run_task, t) for t in tasks]
+            self.executors = [ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=_init_pool_worker,
+                                                  initargs=(payload, blobs, threads)) for _ in range(workers)]
+            for w in range(workers):
+                for _ in range(self.PREFETCH):
+                    self._submit(w)
+
+    def _submit(self, w: int) -> None:
+        task = self.queues.next(w)
+        if task is not None:
+            self.inflight[self.executors[w].submit(_run_task, task)] = w
 
     def __iter__(self):
-        from concurrent.futures import as_completed
+        from concurrent.futures import FIRST_COMPLETED, wait
         from concurrent.futures.process import BrokenProcessPool
 
         try:
-            for f in as_completed(self.futures):
-                yield f.result()
+            while self.inflight:
+                done, _ = wait(list(self.inflight), return_when=FIRST_COMPLETED)
+                for f in done:
+                    w = self.inflight.pop(f)
+                    res = f.result()
+                    self._submit(w)
+                    yield res
         except BrokenProcessPool:
             raise WorkerCrashed("a worker process died (killed by the OS, out of memory, a crash in "
                                 "compiled code, or a failing plugin import); the finished episodes are "
@@ -166,10 +222,12 @@ class _PoolRun:
 
     def close(self, ok: bool) -> None:
         if ok:
-            self.ex.shutdown(wait=True)
+            for ex in self.executors:
+                ex.shutdown(wait=True)
             return
-        procs = list((getattr(self.ex, "_processes", None) or {}).values())
-        self.ex.shutdown(wait=False, cancel_futures=True)
+        procs = [p for ex in self.executors for p in (getattr(ex, "_processes", None) or {}).values()]
+        for ex in self.executors:
+            ex.shutdown(wait=False, cancel_futures=True)
         for p in procs:  # do not wait for the episodes in flight
             if p.is_alive():
                 p.terminate()
