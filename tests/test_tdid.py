@@ -302,3 +302,28 @@ def test_detection_cache_is_bit_identical_and_shared(tmp_path, monkeypatch):
     again = get_registry().create("detector", "tdid", opts)
     again.reset(s, t, np.random.default_rng(0))
     assert [again.detect(s, pose, t) for pose in range(4)] == want
+
+
+def test_detectors_of_one_checkpoint_share_network_and_features(tmp_path):
+    """An evaluation builds one detector per method: they share one network and one frame
+    feature memory (each frame's backbone once, not once per method), with the same boxes."""
+    s = tiny_scene(seed=0, width=160, height=90)
+    torch.manual_seed(0)
+    p = save_checkpoint(TDID(dict(TINY, image_width=160)), tmp_path / "ck.pt")
+    opts = {"checkpoint": str(p), "min_score": "0", "cache": "false"}
+    a = get_registry().create("detector", "tdid", opts)
+    b = get_registry().create("detector", "tdid", dict(opts, nms_iou="0.5"))  # post-processing only
+    t = s.targets[1]
+    for det in (a, b):
+        det.reset(s, t, np.random.default_rng(0))
+    assert a.net is b.net
+    boxes_a = [a.detect(s, pose, t) for pose in range(3)]
+    n = len(a.net.lru)
+    assert n == 3 and [b.detect(s, pose, t) for pose in range(3)] and len(b.net.lru) == n  # no new backbone runs
+    fresh = get_registry().create("detector", "tdid", dict(opts, feature_frames="0"))  # its own, keeps nothing
+    assert fresh.net is not a.net
+    fresh.reset(s, t, np.random.default_rng(0))
+    assert [fresh.detect(s, pose, t) for pose in range(3)] == boxes_a and not fresh.net.lru
+    torch.manual_seed(1)
+    q = save_checkpoint(TDID(dict(TINY, image_width=160)), tmp_path / "other.pt")
+    assert get_registry().create("detector", "tdid", dict(opts, checkpoint=str(q))).net is not a.net

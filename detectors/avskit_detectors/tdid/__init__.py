@@ -70,14 +70,14 @@ class TDIDDetector(Detector):
         max_detections: int = field(default=10, metadata={"help": "at most this many boxes per frame"})
         threads: int = field(default=0, metadata={"help": "threads of torch and of numba's frame renderer (0 = the libraries' defaults); set 1 when several processes share the cores"})
         cache: bool = field(default=True, metadata={"help": "keep detections in the on-disk cache shared by all processes (tdid/cache.py); results are bit-identical with and without it"})
-        feature_frames: int = field(default=2048, metadata={"help": "frames whose backbone features are kept in memory per process (target-independent: another target's query of the same frame skips the backbone; about 0.5 MB a frame with the small network on 320x180 frames, so 1 GB); 0 = off"})
+        feature_frames: int = field(default=3072, metadata={"help": "frames whose backbone features are kept in memory per process, shared by every tdid detector of the process with the same checkpoint (they do not depend on the target or the method; about 0.6 MB a frame with the small network on 320x180 frames, so up to 1.8 GB: more than the largest benchmark scene's ~2,900 frames, and an evaluation gives each worker whole scenes, so each frame's backbone runs once per worker); 0 = off"})
         factored_head: bool = field(default=True, metadata={"help": "compute the detection head as a per-frame part plus a per-target part (the same network up to float rounding, half the work per frame and target; model.py); false = the network's forward pass as trained"})
 
     def __init__(self, options=None) -> None:
         super().__init__(options)
         torch = require_torch()
         from . import core
-        from .model import CONFIGS, TDID
+        from .model import CONFIGS
 
         o = self.options
         core.fast_cpu_math(torch)
@@ -88,25 +88,9 @@ class TDIDDetector(Detector):
 
             limit_threads(o.threads)  # numba's frame renderer too (avskit/threads.py)
             torch.set_num_threads(o.threads)
-        if o.checkpoint.lower() == "random":
-            torch.manual_seed(0)
-            self.model, self.meta = TDID(o.backbone).eval(), {"checkpoint": "random"}
-        else:
-            path = Path(o.checkpoint) if o.checkpoint else DEFAULT_CHECKPOINT
-            self.model, self.meta = core.load_checkpoint(path, backbone=o.backbone if o.checkpoint else None)
-        # the target embedding does not depend on the frame: once per (scene, target)
-        self._views = ViewCache(self.name, self._embed)
-        self._core, self._torch = core, torch
+        self.net = _shared_network(o, torch)
+        self.model, self.meta = self.net.model, self.net.meta
         self._cache = self._make_cache(torch) if o.cache else None
-        self._feature_lru: OrderedDict = OrderedDict()
-
-    def _embed(self, views):
-        """(embedding, factored target part or None) of a target's views."""
-        emb = self._core.target_embedding(self.model, self._core.views_tensor(views, self.model.config))
-        if not self.options.factored_head:
-            return emb, None
-        with self._torch.no_grad():
-            return emb, self.model.target_head(emb)
 
     def _make_cache(self, torch):
         import hashlib
@@ -136,44 +120,101 @@ class TDIDDetector(Detector):
         return None
 
     def reset(self, scene, target, rng) -> None:
-        self._views.get(scene, target)
-
-    def _frame_features(self, scene, pose: int):
-        """(frame shape, backbone features, factored frame part or None) of one frame, from
-        a small in-memory LRU."""
-        key = (id(scene), pose)
-        hit = self._feature_lru.get(key)
-        if hit is not None and hit[0] is scene:
-            self._feature_lru.move_to_end(key)
-            return hit[1:]
-        bgr = scene.frames.bgr(pose)
-        feats = self._core.frame_features(self.model, bgr)
-        part = None
-        if self.options.factored_head:
-            with self._torch.no_grad():
-                part = self.model.frame_head(feats[0])
-        value = (scene, bgr.shape[:2], feats, part)
-        if self.options.feature_frames > 0:
-            self._feature_lru[key] = value
-            while len(self._feature_lru) > self.options.feature_frames:
-                self._feature_lru.popitem(last=False)
-        return value[1:]
+        self.net.views.get(scene, target)
 
     def detect(self, scene, pose, target):
         hit = self._cache.get(scene, pose, target.instance_id) if self._cache is not None else None
         if hit is not None:
             boxes, scores, shape = hit
         else:
-            emb, target_part = self._views.get(scene, target)
-            shape, feats, frame_part = self._frame_features(scene, int(pose))
+            emb, target_part = self.net.views.get(scene, target)
+            shape, feats, frame_part = self.net.frame_features(scene, int(pose))
             factored = (frame_part, target_part) if self.options.factored_head else None
-            boxes, scores = self._core.detect_boxes(self.model, None, None, emb=emb, features=feats,
-                                                    factored=factored,
-                                                    min_score=self.options.min_score,
-                                                    nms_iou=self.options.nms_iou,
-                                                    max_detections=self.options.max_detections)
+            boxes, scores = _core().detect_boxes(self.model, None, None, emb=emb, features=feats, factored=factored,
+                                                 min_score=self.options.min_score, nms_iou=self.options.nms_iou,
+                                                 max_detections=self.options.max_detections)
             if self._cache is not None:
                 self._cache.put(scene, pose, target.instance_id, boxes, scores, shape)
         sx, sy = scene.camera.width / shape[1], scene.camera.height / shape[0]
         return [Detection((float(b[0] * sx), float(b[1] * sy), float(b[2] * sx), float(b[3] * sy)), float(s),
                           target.instance_id) for b, s in zip(boxes, scores)]
+
+
+def _core():
+    from . import core
+
+    return core
+
+
+class _Network:
+    """One process's network and what it computed that does not depend on the method: the
+    target embeddings (per scene and target) and the frames' backbone features (an LRU).
+
+    An evaluation builds one detector per method, all with the same checkpoint; with a
+    network each, every method ran the backbone on the same frames again (5× the work with
+    the five methods) and kept its own feature memory (5× the RAM: 10 GB per worker on the
+    benchmark). Results do not depend on what is kept: the arithmetic is the same."""
+
+    def __init__(self, o, torch) -> None:
+        from .model import TDID
+
+        core = _core()
+        if o.checkpoint.lower() == "random":
+            torch.manual_seed(0)
+            self.model, self.meta = TDID(o.backbone).eval(), {"checkpoint": "random"}
+        else:
+            path = Path(o.checkpoint) if o.checkpoint else DEFAULT_CHECKPOINT
+            self.model, self.meta = core.load_checkpoint(path, backbone=o.backbone if o.checkpoint else None)
+        self.factored, self.capacity, self.torch = o.factored_head, o.feature_frames, torch
+        self.views = ViewCache(TDIDDetector.name, self._embed)  # the target embedding does not depend on the frame
+        self.lru: OrderedDict = OrderedDict()
+
+    def _embed(self, views):
+        """(embedding, factored target part or None) of a target's views."""
+        core = _core()
+        emb = core.target_embedding(self.model, core.views_tensor(views, self.model.config))
+        if not self.factored:
+            return emb, None
+        with self.torch.no_grad():
+            return emb, self.model.target_head(emb)
+
+    def frame_features(self, scene, pose: int):
+        """(frame shape, backbone features, factored frame part or None) of one frame."""
+        key = (id(scene), pose)
+        hit = self.lru.get(key)
+        if hit is not None and hit[0] is scene:  # id() of a freed scene can be reused
+            self.lru.move_to_end(key)
+            return hit[1:]
+        bgr = scene.frames.bgr(pose)
+        feats = _core().frame_features(self.model, bgr)
+        part = None
+        if self.factored:
+            with self.torch.no_grad():
+                part = self.model.frame_head(feats[0])
+        value = (scene, bgr.shape[:2], feats, part)
+        if self.capacity > 0:
+            self.lru[key] = value
+            while len(self.lru) > self.capacity:
+                self.lru.popitem(last=False)
+        return value[1:]
+
+
+#: per process: one :class:`_Network` per (weights, backbone, head form, feature memory)
+_NETWORKS: dict = {}
+
+
+def _shared_network(o, torch) -> _Network:
+    if o.checkpoint.lower() == "random":
+        weights: tuple = ("random",)
+    else:
+        path = (Path(o.checkpoint) if o.checkpoint else DEFAULT_CHECKPOINT).resolve()
+        try:
+            st = path.stat()
+            weights = (str(path), st.st_mtime_ns, st.st_size)  # a rewritten file is another network
+        except OSError:
+            weights = (str(path),)  # load_checkpoint reports it
+    key = (weights, o.backbone, o.factored_head, o.feature_frames)
+    net = _NETWORKS.get(key)
+    if net is None:
+        net = _NETWORKS[key] = _Network(o, torch)
+    return net
