@@ -206,7 +206,7 @@ def run_episode(scene: Scene, target: Target | int | str, start: int, components
             tree_particles = check_particles(c.planner, tree_particles, scene, "observe", kind="planner",
                                              allow_empty=True)
         if exit_ is None:
-            step = BeliefStep(action, obs, tuple(history), tree_particles)
+            step = BeliefStep(action, obs, tuple(history), tree_particles, termination_posterior(c.termination))
             particles = check_particles(c.belief, call("belief", c.belief, "update", step, rng), scene, "update")
         _hook(on_step, env, obs, particles, c, "explore")
 
@@ -264,6 +264,20 @@ def component_error(kind: str, comp: Any, problem: str) -> ComponentError:
         dist = f"unregistered class {type(comp).__module__}.{type(comp).__qualname__}"
     name = getattr(comp, "name", "") or type(comp).__name__
     return ComponentError(kind, name, dist, problem)
+
+
+def termination_posterior(termination) -> np.ndarray | None:
+    """The termination's posterior over the locations (None if it keeps none), checked."""
+    if getattr(termination, "posterior", None) is None:  # a rule written before posterior()
+        return None
+    post = call("termination", termination, "posterior")
+    if post is None:
+        return None
+    post = np.asarray(post, dtype=float)
+    if post.ndim != 1 or not np.all(np.isfinite(post)) or (post < 0).any() or not post.sum() > 0:
+        raise component_error("termination", termination, f"returned {_show(post)} from posterior(); expected "
+                              "None or a non-negative (k,) array with a positive sum")
+    return post
 
 
 def call(kind: str, comp: Any, method: str, *args):

@@ -55,7 +55,7 @@ try:
 except ImportError:  # pragma: no cover - depends on the install
     raise MissingExtraError('avskit.gym needs gymnasium: pip install "avskit[gym]"') from None
 
-from .episode import MAX_MOVES, EpisodeEnv, EpisodeRecord, episode_seed
+from .episode import MAX_MOVES, EpisodeEnv, EpisodeRecord, episode_seed, termination_posterior
 from .interfaces import BeliefStep
 from .scene import Scene, Target
 
@@ -338,7 +338,9 @@ class AVSEnv(gymnasium.Env):
             if first:
                 self._particles = self.belief.reset(self.scene, obs, self._rng)
             else:
-                self._particles = self.belief.update(BeliefStep(action, obs, tuple(self._history), None), self._rng)
+                post = termination_posterior(self.termination) if self.termination is not None else None
+                self._particles = self.belief.update(BeliefStep(action, obs, tuple(self._history), None, post),
+                                                     self._rng)
 
     # ------------------------------------------------------------------ outcome
     @property

@@ -149,6 +149,9 @@ class BeliefStep:
     observation: Observation
     history: tuple[Observation, ...]  # every observation so far, this one included
     tree_particles: np.ndarray | None  # particles stored in the planner's (a, o) node, if any
+    #: the termination rule's distribution over the k locations after this observation,
+    #: if it keeps one (:meth:`TerminationRule.posterior`; PD), else None
+    posterior: np.ndarray | None = None
 
 
 class BeliefUpdater(Component):
@@ -177,6 +180,12 @@ class TerminationRule(Component):
     def state(self) -> dict:
         """Optional per-step state for visualisation (PD: ``{"R": array}``)."""
         return {}
+
+    def posterior(self) -> np.ndarray | None:
+        """The rule's distribution over the k locations after the last update, if it keeps
+        a calibrated one (PD's ``derived`` model), for a belief that plans with it
+        (``--belief-opt particles=posterior``); None otherwise."""
+        return None
 
 
 class DockingEnv(Protocol):

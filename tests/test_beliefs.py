@@ -84,3 +84,48 @@ def test_standard_recovery_initial_forgets_what_was_seen(tiny_scene):
     # the paper's POMP: back to the uniform initial belief over all k locations
     assert len(p) == 512 and len(np.unique(p)) > tiny_scene.L[pose].sum()
     assert tiny_scene.L[0][p].any()  # includes locations already observed empty
+
+
+def test_particles_from_the_termination_posterior(tiny_scene):
+    """particles=posterior: the belief draws from PD's R (a detection is evidence, not
+    proof); explore keeps to pp and the places that fired; no posterior → one clear error."""
+    from avskit.errors import AvskitError
+
+    rng = np.random.default_rng(4)
+    k = tiny_scene.k
+    post = np.zeros(k)
+    post[[1, 2]] = [0.75, 0.25]
+    sb = get_registry().create("belief", "standard", {"particles": "posterior"})
+    first = obs(tiny_scene, 0)
+    sb.reset(tiny_scene, first, rng)
+    o = obs(tiny_scene, 0, detected=True)  # o = 1, yet particles outside the view are allowed
+    p = sb.update(BeliefStep(0, o, (first, o), None, post), rng)
+    assert set(np.unique(p)) == {1, 2} and len(p) == 512
+    assert abs((p == 1).mean() - 0.75) < 0.06
+    with pytest.raises(AvskitError, match="needs a termination"):
+        sb.update(BeliefStep(0, o, (first, o), None, None), rng)
+
+    be = get_registry().create("belief", "explore", {"particles": "posterior"})
+    be.reset(tiny_scene, first, rng)  # forgets L[0]
+    seen = np.flatnonzero(tiny_scene.L[0])
+    post = np.full(k, 1.0)
+    post[seen] = 100.0  # most posterior mass where the robot already looked, without a detection
+    p = be.update(BeliefStep(0, first, (first, first), None, post), rng)
+    assert not tiny_scene.L[0][p].any()  # restricted to pp
+    det = Observation(0, (Detection((0, 0, 1, 1), 1.0, 1, (0.0, 0.0), int(seen[0])),), tiny_scene.L[0])
+    p = be.update(BeliefStep(0, det, (first, det), None, post), rng)
+    assert (p == seen[0]).mean() > 0.3  # the place that fired is back, with its posterior weight
+
+
+def test_prob_termination_exposes_its_posterior_only_when_calibrated(tiny_scene):
+    det = get_registry().create("detector", "gt")
+    target = next(iter(tiny_scene.targets.values()))
+    for model, expected in (("derived", True), ("paper", False)):
+        term = get_registry().create("termination", "prob", {"model": model})
+        term.reset(tiny_scene, target, det)
+        term.update(obs(tiny_scene, 0))
+        post = term.posterior()
+        assert (post is not None) == expected
+        if expected:
+            assert post.shape == (tiny_scene.k,) and abs(post.sum() - 1) < 1e-9
+    assert get_registry().create("termination", "detection").posterior() is None

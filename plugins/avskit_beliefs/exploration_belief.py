@@ -26,15 +26,30 @@ class ExplorationBelief(BeliefUpdater):
         n_particles: int = field(default=1024, metadata={"help": "particles of the initial belief (authors: 1024)"})
         n_particles_step: int = field(default=512, metadata={"help": "particles after each real step (authors: 512)"})
         include_start: bool = field(default=True, metadata={"help": "also forget the start pose's FOV (the authors keep it)"})
+        particles: str = field(default="uniform", metadata={"help": "\"uniform\" over pp (BE) or \"posterior\" (the termination's calibrated posterior, PD's R, restricted to pp and to the places where a detection landed)"})
+
+        def __post_init__(self) -> None:
+            from avskit.errors import OptionError
+
+            if self.particles not in ("uniform", "posterior"):
+                raise OptionError(f"explore: particles must be uniform or posterior, got {self.particles!r}")
 
     def reset(self, scene, first, rng):
         self.pp = np.ones(scene.k, dtype=bool)
+        self.fired = np.zeros(scene.k, dtype=bool)  # where a detection landed (particles=posterior)
         if self.options.include_start:
             self._forget(first)
         return self._sample(self.options.n_particles, first, rng)
 
     def update(self, step: BeliefStep, rng):
         self._forget(step.observation)
+        if self.options.particles == "posterior":
+            from .standard import sample_posterior
+
+            obs = step.observation
+            if obs.detected and obs.detections[0].location >= 0:
+                self.fired[obs.detections[0].location] = True
+            return sample_posterior(step, self.options.n_particles_step, rng, "explore", self.pp | self.fired)
         return self._sample(self.options.n_particles_step, step.observation, rng)
 
     def _forget(self, obs: Observation) -> None:

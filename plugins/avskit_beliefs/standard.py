@@ -28,6 +28,19 @@ def consistent_mask(obs: Observation) -> np.ndarray:
     return obs.fov.copy() if obs.detected else ~obs.fov
 
 
+def sample_posterior(step: BeliefStep, count: int, rng, belief: str, weights: np.ndarray | None = None) -> np.ndarray:
+    """``count`` particles drawn from the termination's posterior (times ``weights``, if any)."""
+    from avskit.errors import AvskitError
+
+    if step.posterior is None:
+        raise AvskitError(f"{belief}: particles=posterior needs a termination that keeps a calibrated posterior "
+                          "(--termination prob with model=derived)")
+    p = np.asarray(step.posterior, dtype=float)
+    if weights is not None and (p * weights).sum() > 0:
+        p = p * weights
+    return rng.choice(p.size, count, p=p / p.sum()).astype(np.int32)
+
+
 class StandardBelief(BeliefUpdater):
     name = "standard"
     summary = "POMCP node particles + reinvigoration from the previous belief (POMP)"
@@ -39,12 +52,15 @@ class StandardBelief(BeliefUpdater):
         n_particles: int = field(default=1024, metadata={"help": "particles of the initial belief (authors: 1024)"})
         n_particles_step: int = field(default=512, metadata={"help": "particles after each real step (authors: 512)"})
         recovery: str = field(default="history", metadata={"help": "after particle deprivation: \"history\" (consistent with every observation so far) or \"initial\" (uniform over all locations, the paper's POMP)"})
+        particles: str = field(default="observations", metadata={"help": "\"observations\" (POMCP: node particles consistent with o) or \"posterior\" (drawn from the termination's calibrated posterior after every step: PD's ``derived`` R; a detection is then evidence, not proof)"})
 
         def __post_init__(self) -> None:
             from avskit.errors import OptionError
 
             if self.recovery not in ("history", "initial"):
                 raise OptionError(f"standard: recovery must be history or initial, got {self.recovery!r}")
+            if self.particles not in ("observations", "posterior"):
+                raise OptionError(f"standard: particles must be observations or posterior, got {self.particles!r}")
 
     def reset(self, scene, first, rng):
         self.k = scene.k
@@ -55,6 +71,9 @@ class StandardBelief(BeliefUpdater):
         return self.particles
 
     def update(self, step: BeliefStep, rng):
+        if self.options.particles == "posterior":
+            self.particles = sample_posterior(step, self.options.n_particles_step, rng, "standard")
+            return self.particles
         mask = consistent_mask(step.observation)
         target_n = self.options.n_particles_step
         kept = np.zeros(0, np.int32)

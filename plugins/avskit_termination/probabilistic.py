@@ -285,6 +285,10 @@ class ProbTermination(TerminationRule):
         j = int(inview[np.argmax(self.R[inview])])
         return Exit(j, (float(self.locations[j, 0]), float(self.locations[j, 1])), "probability")
 
+    def posterior(self):
+        """R with the ``derived`` model (a calibrated posterior); None with paper/floor."""
+        return self.R if self.options.model == "derived" else None
+
     def state(self):
         return {"R": self.R, "D": self.D, "tau": self.tau if self.exit_rule == "tau" else self.options.confidence}
 
