@@ -62,7 +62,8 @@ the posterior may never reach ``confidence``, and an episode that keeps searchin
 the 200-move limit is a certain failure. After ``deadline`` real moves PD exits at the
 most probable location, in view or not, leaving the rest of the budget for docking
 (exit reason ``deadline``). 150 leaves 50 moves, more than the docking paths of the
-benchmark need; it is a choice, not a tuned value (docs/reproduction.md).
+benchmark need; it is a choice, checked afterwards on the tuning scenes against 120, 170
+and 185 moves (docs/reproduction.md).
 
 ``paper`` is the paper's literal rule as printed: detected → ``d_j = 0`` outside the FOV
 and N(x_j; μ, σ²I) inside; not detected → ``d_j = F1`` inside the FOV and ``1 − F1``
