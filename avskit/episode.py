@@ -267,8 +267,9 @@ def component_error(kind: str, comp: Any, problem: str) -> ComponentError:
 
 
 def termination_posterior(termination) -> np.ndarray | None:
-    """The termination's posterior over the locations (None if it keeps none), checked."""
-    if getattr(termination, "posterior", None) is None:  # a rule written before posterior()
+    """The termination's posterior over the locations (None if it keeps none, or if there is
+    no termination), checked."""
+    if getattr(termination, "posterior", None) is None:  # none, or a rule written before posterior()
         return None
     post = call("termination", termination, "posterior")
     if post is None:

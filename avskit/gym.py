@@ -338,9 +338,8 @@ class AVSEnv(gymnasium.Env):
             if first:
                 self._particles = self.belief.reset(self.scene, obs, self._rng)
             else:
-                post = termination_posterior(self.termination) if self.termination is not None else None
-                self._particles = self.belief.update(BeliefStep(action, obs, tuple(self._history), None, post),
-                                                     self._rng)
+                step = BeliefStep(action, obs, tuple(self._history), None, termination_posterior(self.termination))
+                self._particles = self.belief.update(step, self._rng)
 
     # ------------------------------------------------------------------ outcome
     @property

@@ -231,3 +231,21 @@ def test_docking_and_termination_outputs_are_checked_too(tiny_scene):
     comps.termination = LyingTermination()
     with pytest.raises(ComponentError, match=r"termination 't_lying' .* returned 'stop here' \(str\) from update\(\)"):
         run_episode(tiny_scene, target, int(target.starts[0]), comps, seed=1)
+
+    class BadPosterior(TerminationRule):
+        name = "t_bad_posterior"
+
+        def reset(self, scene, target, detector):
+            pass
+
+        def update(self, obs):
+            return None
+
+        def posterior(self):
+            return np.full(3, -1.0)
+
+    _, comps = avskit.build_components("random", detector="gt")
+    comps.termination = BadPosterior()
+    with pytest.raises(ComponentError, match=r"termination 't_bad_posterior' .* from posterior\(\); expected None or "
+                                             r"a non-negative \(k,\) array"):
+        run_episode(tiny_scene, target, int(target.starts[0]), comps, seed=1)

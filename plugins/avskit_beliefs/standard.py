@@ -29,7 +29,8 @@ def consistent_mask(obs: Observation) -> np.ndarray:
 
 
 def sample_posterior(step: BeliefStep, count: int, rng, belief: str, weights: np.ndarray | None = None) -> np.ndarray:
-    """``count`` particles drawn from the termination's posterior (times ``weights``, if any)."""
+    """``count`` particles drawn from the termination's posterior, times ``weights`` if given
+    (the posterior alone where it has no mass under ``weights``)."""
     from avskit.errors import AvskitError
 
     if step.posterior is None:

@@ -170,7 +170,7 @@ class _Network:
         self.lru: OrderedDict = OrderedDict()
 
     def _embed(self, views):
-        """(embedding, factored target part or None) of a target's views."""
+        """(embedding, factored target part (model.TargetPart) or None) of a target's views."""
         core = _core()
         emb = core.target_embedding(self.model, core.views_tensor(views, self.model.config))
         if not self.factored:

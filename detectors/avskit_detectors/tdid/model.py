@@ -174,22 +174,19 @@ class TDID(nn.Module):
         w = self.diff_conv.weight.view(c, t, c, 3, 3).sum(dim=1)
         return F.conv2d(fs, w, self.diff_conv.bias, padding=1)
 
-    def target_head(self, emb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """(correlation weights (C, C, 3, 3), difference offset kernel (C, 1, 3, 3)) of one
-        target embedding ``emb`` (1, T, C)."""
+    def target_head(self, emb: torch.Tensor) -> "TargetPart":
+        """The target-dependent part of the head for one target embedding ``emb`` (1, T, C)."""
         c, t = self.config["channels"], self.config["n_views"]
         e = emb[0]  # (T, C)
         wc = (self.corr_conv.weight.view(c, t, c, 3, 3) * e[None, :, :, None, None]).sum(dim=1)
         wd = (self.diff_conv.weight.view(c, t, c, 3, 3) * e[None, :, :, None, None]).sum(dim=(1, 2))
-        return wc, wd[:, None]
+        return TargetPart(wc, wd[:, None])
 
     def factored_forward(self, fs: torch.Tensor, frame_part: torch.Tensor,
-                         target_part: tuple[torch.Tensor, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+                         target_part: "TargetPart") -> tuple[torch.Tensor, torch.Tensor]:
         """``forward(None, None, emb, fs)`` from :meth:`frame_head` and :meth:`target_head` (batch 1)."""
-        wc, wd = target_part
-        corr = F.relu(F.conv2d(fs, wc, self.corr_conv.bias, padding=1))
-        ones = torch.ones((1, 1) + tuple(fs.shape[2:]), dtype=fs.dtype)
-        diff = F.relu(frame_part - F.conv2d(ones, wd, padding=1))
+        corr = F.relu(F.conv2d(fs, target_part.wc, self.corr_conv.bias, padding=1))
+        diff = F.relu(frame_part - target_part.offset(tuple(fs.shape[2:])))
         return self._heads(corr, diff)
 
     def anchors(self, hf: int, wf: int) -> torch.Tensor:
@@ -200,6 +197,24 @@ class TDID(nn.Module):
         cy, cx = torch.meshgrid(ys, xs, indexing="ij")
         ctr = torch.stack([cx, cy, cx, cy], dim=-1).view(hf, wf, 1, 4)
         return (ctr + self.base_anchors.view(1, 1, -1, 4)).reshape(-1, 4)
+
+
+class TargetPart:
+    """:meth:`TDID.target_head` of one target: the correlation weights ``wc`` (C, C, 3, 3)
+    and the difference branch's offset kernel ``wd`` (C, 1, 3, 3), whose map over a
+    feature grid (a 1-channel conv of ones) is the same for every frame of that size and
+    is computed once per size."""
+
+    def __init__(self, wc: torch.Tensor, wd: torch.Tensor) -> None:
+        self.wc, self.wd = wc, wd
+        self._offsets: dict[tuple[int, int], torch.Tensor] = {}
+
+    def offset(self, shape: tuple[int, int]) -> torch.Tensor:
+        off = self._offsets.get(shape)
+        if off is None:
+            ones = torch.ones((1, 1) + shape, dtype=self.wd.dtype)
+            off = self._offsets[shape] = F.conv2d(ones, self.wd, padding=1)
+        return off
 
 
 # --------------------------------------------------------------------------- box utilities
