@@ -386,3 +386,25 @@ def test_run_json_is_finalised_on_a_full_disk(tmp_path, monkeypatch):
     r = run_eval(fx.config(max_episodes=1), out, workers=1, progress=False)
     run = json.loads((out / "run.json").read_text())["runs"][-1]
     assert len(calls) == 2 and run["status"] == "finished" and run["done"] == r.total
+
+
+def test_sigint_as_eval_returns_still_writes_the_summary(tmp_path, monkeypatch):
+    """Ctrl-C after the run is finalised (while run_eval releases its lock): the narrow
+    window in which the test above sometimes landed under load. Not "rerun with --resume"
+    but the finished run's summary."""
+    import avskit.evaluation as ev
+
+    real = ev.run_eval
+
+    def run_then_interrupted(*args, **kwargs):
+        real(*args, **kwargs)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ev, "run_eval", run_then_interrupted)
+    out = tmp_path / "o"
+    res = CliRunner().invoke(fx._cli(), _eval_args(out, "--workers", "1", "--max-episodes", "2"))
+    assert res.exit_code == 130, res.output
+    last = res.output.strip().splitlines()[-1]
+    assert "Traceback" not in res.output and "interrupted after the last episode" in last and "summary written" in last
+    assert "Average" in (out / "summary.md").read_text()
+

@@ -138,8 +138,15 @@ def register(app: typer.Typer) -> None:
         except AvskitError as exc:
             _fail(exc)
             return
-        except KeyboardInterrupt:
-            typer.echo(f"interrupted; rerun with --resume to finish {out}", err=True)
+        except KeyboardInterrupt:  # outside run_eval's own handling (e.g. while it releases its lock)
+            _report_after_interrupt(out)
+            from ..evaluation import load_run_info
+
+            runs = load_run_info(out)[0].get("runs") or [{}]
+            finished = runs[-1].get("status") == "finished"
+            typer.echo((f"interrupted after the last episode: all episodes are saved in {out}" if finished
+                        else f"interrupted; rerun with --resume to finish {out}")
+                       + ("; summary written" if (out / "summary.md").exists() else ""), err=True)
             raise typer.Exit(130)
         except OSError as exc:  # a full disk or an unwritable folder met outside the results store
             _fail_os(exc)
