@@ -257,8 +257,9 @@ def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, 
                         on_result(line, res[3])
         ok = True
     except KeyboardInterrupt:
-        status = "interrupted"
-        raise EvalInterrupted(done, ep_path) from None
+        finished = done == len(todo)  # it came after the last episode was written
+        status = "finished" if finished else "interrupted"
+        raise EvalInterrupted(done, ep_path, finished=finished) from None
     except ResultsError:
         status = "failed: results not writable"
         raise
