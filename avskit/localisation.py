@@ -17,7 +17,10 @@ Numpy only; no OpenCV.
 """
 from __future__ import annotations
 
+import functools
 import math
+import weakref
+from collections import OrderedDict
 
 import numpy as np
 
@@ -87,6 +90,39 @@ def localise(scene: Scene, pose: int, box, **kw) -> tuple[tuple[float, float] | 
     """
     if scene.frames is None:
         return None, -1
+    memo = _memo(scene)
+    key = (int(pose), tuple(float(b) for b in box[:4]), tuple(sorted(kw.items())))
+    hit = memo.get(key)
+    if hit is None:
+        hit = memo[key] = _localise(scene, int(pose), box, **kw)
+        if len(memo) > MEMO_SIZE:
+            memo.popitem(last=False)
+    return hit
+
+
+#: localisations remembered per scene: a detector gives the same box on the same frame
+#: again and again (across methods and episodes), and reading the depth frame was most of
+#: what a localisation cost
+MEMO_SIZE = 1 << 16
+#: id(scene) → (weak reference to the scene, its frame source, memo)
+_MEMOS: dict[int, tuple] = {}
+
+
+def _memo(scene: Scene) -> OrderedDict:
+    entry = _MEMOS.get(id(scene))
+    if entry is None or entry[0]() is not scene or entry[1] is not scene.frames:
+        ref = weakref.ref(scene, functools.partial(_forget, id(scene)))
+        entry = _MEMOS[id(scene)] = (ref, scene.frames, OrderedDict())
+    return entry[2]
+
+
+def _forget(key: int, ref: weakref.ref) -> None:
+    """A scene was freed: drop its memo (unless its id now belongs to another scene)."""
+    if _MEMOS.get(key, (None,))[0] is ref:
+        del _MEMOS[key]
+
+
+def _localise(scene: Scene, pose: int, box, **kw) -> tuple[tuple[float, float] | None, int]:
     depth = scene.frames.depth(int(pose))
     if depth is None:
         return None, -1

@@ -5,7 +5,17 @@ The hot path (POMCP) reads ``next_pose`` directly; this module is for Dijkstra/B
 """
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
+
 import numpy as np
+
+#: recent graphs' adjacency matrices and single-source Dijkstra results, keyed by the
+#: content of ``next_pose`` (a docking plan asks for the same start twice: reachability
+#: of the destination, then the path; building the sparse matrix cost as much as the search)
+_ADJ: OrderedDict = OrderedDict()
+_FROM: OrderedDict = OrderedDict()
+_ADJ_SIZE, _FROM_SIZE = 8, 32
 
 
 def dijkstra(*args, **kwargs):
@@ -16,8 +26,31 @@ def dijkstra(*args, **kwargs):
     return _dijkstra(*args, **kwargs)
 
 
+def _digest(next_pose: np.ndarray) -> bytes:
+    a = np.ascontiguousarray(next_pose)
+    return hashlib.blake2b(a.tobytes() + repr((a.shape, a.dtype.str)).encode(), digest_size=16).digest()
+
+
+def _remember(cache: OrderedDict, size: int, key, value):
+    cache[key] = value
+    while len(cache) > size:
+        cache.popitem(last=False)
+    return value
+
+
 def adjacency(next_pose: np.ndarray) -> "sp.csr_matrix":
-    """Unit-weight directed adjacency i → next_pose[i, a] (self-loops and −1 dropped)."""
+    """Unit-weight directed adjacency i → next_pose[i, a] (self-loops and −1 dropped).
+
+    The same matrix object is returned for a graph seen recently: do not modify it."""
+    key = _digest(next_pose)
+    hit = _ADJ.get(key)
+    if hit is not None:
+        _ADJ.move_to_end(key)
+        return hit
+    return _remember(_ADJ, _ADJ_SIZE, key, _adjacency(next_pose))
+
+
+def _adjacency(next_pose: np.ndarray) -> "sp.csr_matrix":
     import scipy.sparse as sp
 
     n = next_pose.shape[0]
@@ -40,9 +73,23 @@ def distances_to(next_pose: np.ndarray, goals: np.ndarray) -> np.ndarray:
     return out
 
 
+def _from(next_pose: np.ndarray, start: int) -> tuple[np.ndarray, np.ndarray]:
+    """(distances, predecessors) of an unweighted Dijkstra from ``start`` (read-only arrays)."""
+    key = (_digest(next_pose), int(start))
+    hit = _FROM.get(key)
+    if hit is not None:
+        _FROM.move_to_end(key)
+        return hit
+    d, pred = dijkstra(adjacency(next_pose), directed=True, indices=int(start), unweighted=True,
+                       return_predecessors=True)
+    d.flags.writeable = False
+    pred.flags.writeable = False
+    return _remember(_FROM, _FROM_SIZE, key, (d, pred))
+
+
 def distances_from(next_pose: np.ndarray, start: int) -> np.ndarray:
     """Moves from ``start`` to every pose; −1 where unreachable."""
-    d = dijkstra(adjacency(next_pose), directed=True, indices=int(start), unweighted=True)
+    d, _ = _from(next_pose, start)
     return np.where(np.isfinite(d), d, -1).astype(np.int64)
 
 
@@ -56,8 +103,7 @@ def shortest_actions(next_pose: np.ndarray, start: int, goals: np.ndarray) -> li
         return None
     if start in set(goals.tolist()):
         return []
-    d, pred = dijkstra(adjacency(next_pose), directed=True, indices=int(start), unweighted=True,
-                       return_predecessors=True)
+    d, pred = _from(next_pose, start)
     dg = d[goals]
     if not np.isfinite(dg).any():
         return None

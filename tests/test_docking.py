@@ -49,3 +49,18 @@ def test_visual_docking_replans_on_a_new_detection(tiny_scene):
     out = dock.dock(env, Exit(wrong, tuple(tiny_scene.locations[wrong]), "test"))
     assert out == "reached"
     assert env.pose in tiny_scene.targets[1].destinations
+
+
+def test_path_cache_follows_the_graph_content(tiny_scene):
+    """Dijkstra results are kept per graph content: a changed graph is another graph."""
+    from avskit.pose_graph import adjacency, distances_from
+
+    nxt = tiny_scene.next_pose
+    goal = int(np.flatnonzero(distances_from(nxt, 0) > 2)[0])
+    path = shortest_actions(nxt, 0, [goal])
+    assert adjacency(nxt) is adjacency(nxt.copy())  # same content, same matrix
+    cut = nxt.copy()
+    cut[0, path[0]] = -1  # remove the first edge of that path
+    other = shortest_actions(cut, 0, [goal])
+    assert other is None or other[0] != path[0]
+    assert shortest_actions(nxt, 0, [goal]) == path

@@ -83,3 +83,20 @@ def test_localise_in_frame_matches_rendered_objects():
             assert localise(s, i, b)[1] == t.location
             n += 1
     assert n > 20
+
+
+def test_localisations_are_remembered_per_scene():
+    """A box on a frame is localised once per scene; another scene (or frame source) is not confused."""
+    s = _scene(_frame())
+    reads = []
+    depth = s.frames.depth
+    s.frames.depth = lambda pose: reads.append(pose) or depth(pose)
+    box = (60, 30, 100, 70)
+    first = localise(s, 0, box)
+    assert localise(s, 0, box) == first and reads == [0]
+    localise(s, 0, (60, 30, 100, 71))
+    assert reads == [0, 0]  # another box is another key
+    other = _scene(_frame(obj_depth_mm=3000))
+    assert localise(other, 0, box)[0] != first[0]
+    s.frames = other.frames  # a scene given other frames forgets what it knew
+    assert localise(s, 0, box) == localise(other, 0, box)

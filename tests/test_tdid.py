@@ -327,3 +327,43 @@ def test_detectors_of_one_checkpoint_share_network_and_features(tmp_path):
     torch.manual_seed(1)
     q = save_checkpoint(TDID(dict(TINY, image_width=160)), tmp_path / "other.pt")
     assert get_registry().create("detector", "tdid", dict(opts, checkpoint=str(q))).net is not a.net
+
+
+def test_normalise_table_is_the_arithmetic():
+    """The input normalisation is a table lookup of (x/255 − mean)/std: the same floats."""
+    from avskit_detectors.tdid.core import _normalise_arithmetic, normalise
+
+    rng = np.random.default_rng(0)
+    every = np.stack([np.arange(256, dtype=np.uint8).reshape(16, 16)] * 3, axis=2)  # every value, every channel
+    for img in (every, rng.integers(0, 256, (90, 160, 3), dtype=np.uint8), every[::3, ::2]):
+        want, got = _normalise_arithmetic(img), normalise(img)
+        assert got.dtype == want.dtype and got.shape == want.shape and got.is_contiguous()
+        assert torch.equal(got, want)
+
+
+def test_anchor_grid_is_computed_once_per_size():
+    m = TDID(TINY)
+    a = m.anchors(6, 8)
+    assert m.anchors(6, 8) is a and torch.equal(a, m._anchor_grid(6, 8))
+    assert m.anchors(5, 8).shape == (5 * 8 * 9, 4)
+
+
+def test_detection_cache_rows_are_remembered_in_the_process(tmp_path):
+    from avskit_detectors.tdid.cache import DetectionCache
+
+    s = tiny_scene(seed=0, width=160, height=90)
+    boxes, scores = np.array([[1.0, 2.0, 30.0, 40.0]]), np.array([0.95], np.float32)
+    a = DetectionCache(tmp_path, "k")
+    a.put(s, 3, 1, boxes, scores, (90, 160))
+    boxes[0, 0] = 99.0  # the caller's arrays are not what is kept
+    b = DetectionCache(tmp_path, "k")  # another method's detector in the same process
+    got = b.get(s, 3, 1)
+    assert got[0].tolist() == [[1.0, 2.0, 30.0, 40.0]] and got[1].dtype == np.float32 and got[2] == (90, 160)
+    assert not got[0].flags.writeable and b.hits == 1
+    # and what SQLite returns to a fresh process is the same
+    from avskit_detectors.tdid import cache as cache_module
+
+    cache_module._ROWS.clear()
+    fresh = DetectionCache(tmp_path, "k").get(s, 3, 1)
+    assert fresh[0].tobytes() == got[0].tobytes() and fresh[1].tobytes() == got[1].tobytes()
+    assert DetectionCache(tmp_path, "k").get(s, 4, 1) is None

@@ -20,6 +20,7 @@ from __future__ import annotations
 import hashlib
 import json
 import sqlite3
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +29,12 @@ import numpy as np
 CACHE_VERSION = 1
 
 _FINGERPRINTS: dict[int, tuple[object, str]] = {}
+
+#: per process, per cache file: the rows already read or written (read-only arrays).
+#: Every method's detector asks for the same (frame, target) again; a dict lookup is much
+#: cheaper than an SQLite query. Bounded: the oldest rows are dropped first.
+_ROWS: dict[Path, OrderedDict] = {}
+ROWS_PER_FILE = 1 << 18
 
 
 def scene_fingerprint(scene) -> str:
@@ -64,20 +71,22 @@ class DetectionCache:
         self._conns: dict[str, sqlite3.Connection] = {}
         self.hits = self.misses = 0
 
-    def _conn(self, scene) -> sqlite3.Connection:
+    def _conn(self, scene) -> tuple[sqlite3.Connection, OrderedDict]:
+        """The scene's SQLite connection and the process's rows of that file."""
         fp = scene_fingerprint(scene)
-        con = self._conns.get(fp)
-        if con is not None:
-            return con
+        hit = self._conns.get(fp)
+        if hit is not None:
+            return hit
         self.root.mkdir(parents=True, exist_ok=True)
         path = self.root / f"{scene.name}-{fp}-{self.model_key}.sqlite"
         try:
             con = self._open(path)
         except sqlite3.DatabaseError:
             path.replace(path.with_suffix(".damaged"))  # never trust a damaged cache: rebuild
+            _ROWS.pop(path, None)
             con = self._open(path)
-        self._conns[fp] = con
-        return con
+        hit = self._conns[fp] = (con, _ROWS.setdefault(path, OrderedDict()))
+        return hit
 
     @staticmethod
     def _open(path: Path) -> sqlite3.Connection:
@@ -91,10 +100,21 @@ class DetectionCache:
         return con
 
     def get(self, scene, pose: int, target: int):
+        """(boxes, scores, frame shape) or None; the arrays are read-only."""
+        key = (int(pose), int(target))
         try:
-            row = self._conn(scene).execute(
+            con, rows = self._conn(scene)
+        except sqlite3.DatabaseError:
+            self.misses += 1
+            return None
+        value = rows.get(key)
+        if value is not None:
+            self.hits += 1
+            return value
+        try:
+            row = con.execute(
                 "SELECT n, boxes, scores, bdtype, sdtype, height, width FROM det WHERE pose=? AND target=?",
-                (int(pose), int(target))).fetchone()
+                key).fetchone()
         except sqlite3.DatabaseError:
             row = None
         if row is None:
@@ -102,7 +122,8 @@ class DetectionCache:
             return None
         self.hits += 1
         n, b, s, bdt, sdt, h, w = row
-        return (np.frombuffer(b, dtype=bdt).reshape(n, 4).copy(), np.frombuffer(s, dtype=sdt).copy(), (h, w))
+        return self._remember(rows, key, np.frombuffer(b, dtype=bdt).reshape(n, 4), np.frombuffer(s, dtype=sdt),
+                              (h, w))
 
     def put(self, scene, pose: int, target: int, boxes: np.ndarray, scores: np.ndarray,
             shape: tuple[int, int]) -> None:
@@ -110,12 +131,24 @@ class DetectionCache:
         boxes = np.ascontiguousarray(boxes).reshape(-1, 4)
         scores = np.ascontiguousarray(scores).reshape(-1)
         try:
-            self._conn(scene).execute(
+            con, rows = self._conn(scene)
+            con.execute(
                 "INSERT OR IGNORE INTO det VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (int(pose), int(target), len(scores), boxes.tobytes(), scores.tobytes(),
                  boxes.dtype.str, scores.dtype.str, int(shape[0]), int(shape[1])))
         except sqlite3.OperationalError:
-            pass  # read-only or full cache folder: the detection is still returned, just not kept
+            return  # read-only or full cache folder: the detection is still returned, just not kept
+        # what a later get() returns is what SQLite would give back: the same bytes
+        self._remember(rows, (int(pose), int(target)), boxes.copy(), scores.copy(), (int(shape[0]), int(shape[1])))
+
+    @staticmethod
+    def _remember(rows: OrderedDict, key, boxes: np.ndarray, scores: np.ndarray, shape) -> tuple:
+        boxes.flags.writeable = False
+        scores.flags.writeable = False
+        value = rows[key] = (boxes, scores, shape)
+        if len(rows) > ROWS_PER_FILE:
+            rows.popitem(last=False)
+        return value
 
     def __getstate__(self):  # connections do not cross processes
         d = dict(self.__dict__)

@@ -18,11 +18,27 @@ VERSION = 1
 
 
 # --------------------------------------------------------------------------- inputs
-def normalise(bgr: np.ndarray) -> torch.Tensor:
-    """(H, W, 3) uint8 BGR → (3, H, W) float, ``(img/255 − mean)/std`` on the BGR array (as TDID)."""
+def _normalise_arithmetic(bgr: np.ndarray) -> torch.Tensor:
     x = torch.from_numpy(np.ascontiguousarray(bgr)).float().div_(255.0)
     x = (x - torch.tensor(MEAN)) / torch.tensor(STD)
     return x.permute(2, 0, 1).contiguous()
+
+
+#: (3, 256) float32: :func:`_normalise_arithmetic` of every uint8 value in every channel
+_NORMALISED = _normalise_arithmetic(np.repeat(np.arange(256, dtype=np.uint8)[:, None, None], 3, axis=2))[:, :, 0].numpy()
+
+
+def normalise(bgr: np.ndarray) -> torch.Tensor:
+    """(H, W, 3) uint8 BGR → (3, H, W) float, ``(img/255 − mean)/std`` on the BGR array (as TDID).
+
+    A table lookup of that arithmetic (elementwise, so the same floats; tests/test_tdid.py)."""
+    bgr = np.asarray(bgr)
+    if bgr.dtype != np.uint8 or bgr.ndim != 3 or bgr.shape[2] != 3:
+        return _normalise_arithmetic(bgr)
+    out = np.empty((3,) + bgr.shape[:2], np.float32)
+    for c in range(3):
+        np.take(_NORMALISED[c], bgr[:, :, c], out=out[c])
+    return torch.from_numpy(out)
 
 
 def resize_frame(bgr: np.ndarray, width: int) -> tuple[np.ndarray, float]:

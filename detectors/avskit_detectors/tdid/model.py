@@ -190,7 +190,18 @@ class TDID(nn.Module):
         return self._heads(corr, diff)
 
     def anchors(self, hf: int, wf: int) -> torch.Tensor:
-        """(Hf·Wf·A, 4) anchors in input-image pixels, in the heads' order."""
+        """(Hf·Wf·A, 4) anchors in input-image pixels, in the heads' order.
+
+        Computed once per feature size (the same grid for every frame of that size); the
+        tensor is shared: do not modify it in place."""
+        cache = self.__dict__.setdefault("_anchor_grids", {})
+        key = (hf, wf, self.base_anchors.device)
+        grid = cache.get(key)
+        if grid is None:
+            grid = cache[key] = self._anchor_grid(hf, wf)
+        return grid
+
+    def _anchor_grid(self, hf: int, wf: int) -> torch.Tensor:
         s = float(self.config["stride"])
         ys = (torch.arange(hf, dtype=torch.float32) + 0.5) * s
         xs = (torch.arange(wf, dtype=torch.float32) + 0.5) * s
