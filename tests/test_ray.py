@@ -26,3 +26,26 @@ def test_ray_local_matches_inprocess(tmp_path):
     run = json.loads((tmp_path / "ray" / "run.json").read_text())["runs"][-1]
     assert run["backend"] == "ray" and run["status"] == "finished"
     assert not ray.is_initialized()  # the instance we started is shut down
+
+
+def test_ray_actors_keep_to_their_scenes(tmp_path, monkeypatch):
+    """Like the local pool, each actor gets whole scenes (executors.SceneQueues), so a
+    detector's per-process state (tdid's frame features) is built once per frame."""
+    from avskit.evaluation import executors, run_eval
+
+    loaded = []
+    close = executors._RayRun.close
+
+    def inspect_then_close(self, ok):
+        loaded.extend(ray.get([a.loaded_scenes.remote() for a in self.actors]))
+        close(self, ok)
+
+    monkeypatch.setattr(executors._RayRun, "close", inspect_then_close)
+    cfg = fx.config(max_episodes=3)
+    res = run_eval(cfg, tmp_path / "ray", workers=2, ray_address="local", progress=False)
+    assert res.done == res.total and len(loaded) == 2
+    scenes = set(cfg.scenes)
+    assert set().union(*loaded) == scenes
+    # in one shared order both actors would load all three scenes; here at most the one
+    # scene that the first actor's queue ends with is shared (work taken from its end)
+    assert sum(len(x) for x in loaded) <= len(scenes) + 1

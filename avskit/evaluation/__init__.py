@@ -9,8 +9,12 @@ in which order, or on which backend:
 * local process pool (``spawn``, ``concurrent.futures``): components built once per
   worker in the initializer, scenes shipped once per worker (pickled once here), results
   consumed as they complete; a dead worker stops the run with an error, never a hang;
-* Ray (``ray_address``): the same worker code in a ``ray.util.multiprocessing.Pool``; the
-  scenes go to the object store once and each actor fetches them once.
+* Ray (``ray_address``): the same worker code in one Ray actor per worker; the scenes go
+  to the object store once and each actor fetches them once.
+
+Both give each worker whole scenes (:class:`.executors.SceneQueues`; a worker that runs
+out takes episodes from the end of the longest queue), so that per-process detector state
+(``tdid``'s frame features) is computed once per frame and worker.
 
 Output directory::
 

@@ -241,15 +241,36 @@ def _ray_crashed(exc: BaseException) -> WorkerCrashed:
                          "memory; the finished episodes are saved, rerun with --resume")
 
 
+class _RayWorker:
+    """One Ray actor: a :class:`_Worker` in its own process (``ray.remote`` is applied in
+    :class:`_RayRun`, so that this module does not import ray)."""
+
+    def __init__(self, payload: dict, scene_blobs) -> None:
+        _init_ray_worker(payload, scene_blobs)
+
+    def run(self, task: Task) -> tuple:
+        return _run_task(task)
+
+    def loaded_scenes(self) -> list[str]:
+        """The scenes this actor has loaded (for inspection)."""
+        return sorted(_WORKER.scenes) if _WORKER is not None else []
+
+
 class _RayRun:
+    """Ray actors, one per worker, each fed by scene like the local pool
+    (:class:`SceneQueues`, ``PREFETCH`` episodes in flight per actor), so that a cluster
+    does each frame's detector work once per actor too."""
+
+    PREFETCH = 2
+
     def __init__(self, tasks, payload, scenes, workers: int | None, address: str) -> None:
         try:
             import ray
-            from ray.util.multiprocessing import Pool
         except ImportError:
             raise MissingExtraError('the Ray executor needs the ray extra: pip install "avskit[ray]"') from None
         self.ray = ray
         self.started = False
+        self.actors: list = []
         if not ray.is_initialized():
             env = {"env_vars": {"PYTHONPATH": os.pathsep.join(
                 [p for p in payload["plugin_paths"]] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])}}
@@ -264,29 +285,43 @@ class _RayRun:
                 raise AvskitError(f"cannot connect to Ray at {address!r}: {exc}") from None
             self.started = True
         n = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-        self.pool = Pool(processes=n, initializer=_init_ray_worker,
-                         initargs=(payload, ray.put(_scene_blobs(scenes))))
-        self.it = self.pool.imap_unordered(_run_task, tasks, chunksize=1)
+        actor = ray.remote(num_cpus=1)(_RayWorker)
+        scenes_ref = ray.put(_scene_blobs(scenes))
+        self.actors = [actor.remote(payload, scenes_ref) for _ in range(n)]
+        self.queues = SceneQueues(tasks, n)
+        self.inflight: dict = {}  # ObjectRef -> actor index
+        for w in range(n):
+            for _ in range(self.PREFETCH):
+                self._submit(w)
         self.workers = n
 
-    def __iter__(self):
-        """Results as they finish; a dead actor or node stops the run with one line.
+    def _submit(self, w: int) -> None:
+        task = self.queues.next(w)
+        if task is not None:
+            self.inflight[self.actors[w].run.remote(task)] = w
 
-        Ray's pool hands a dead actor's error back as the result (or raises it); either way
-        the episodes finished before are on disk and ``--resume`` continues on the nodes
-        that are left.
-        """
+    def __iter__(self):
+        """Results as they finish; a dead actor or node stops the run with one line (the
+        episodes finished before are on disk, and ``--resume`` continues on the nodes that
+        are left)."""
         try:
-            for res in self.it:
-                if isinstance(res, BaseException):
-                    raise _ray_crashed(res)
-                yield res
+            while self.inflight:
+                done, _ = self.ray.wait(list(self.inflight), num_returns=1)
+                for ref in done:
+                    w = self.inflight.pop(ref)
+                    res = self.ray.get(ref)
+                    self._submit(w)
+                    yield res
         except self.ray.exceptions.RayError as exc:
             raise _ray_crashed(exc) from None
 
     def close(self, ok: bool) -> None:
         try:
-            self.pool.terminate()
+            for a in self.actors:
+                try:
+                    self.ray.kill(a)
+                except Exception:  # already dead (its node lost)
+                    pass
         finally:
             if self.started:
                 self.ray.shutdown()
