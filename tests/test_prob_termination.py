@@ -299,3 +299,29 @@ def test_sticky_both_misses_wear_a_fired_place_down_by_1_minus_r_over_1_minus_rh
     plain = make_pd(tiny_scene, calibration=cal, repeats="sticky", confidence=1.0)
     plain.update(det_at(tiny_scene, pose, m))
     assert np.allclose(plain._derived_likelihood(no_det(tiny_scene, pose))[fov], 1 - r[fov])
+
+
+def test_exit_shortcut_never_changes_the_exit(tiny_scene, tmp_path):
+    """The exit test skips the k × k neighbourhood product when the largest neighbourhood
+    cannot hold the confidence; on concentrated and diffuse posteriors alike the exits are
+    those of the full computation."""
+    cal = calib_file(tmp_path, recall=0.6, fp_rate=0.05, sigma=0.01)
+    rng = np.random.default_rng(0)
+    fast, full = make_pd(tiny_scene, calibration=cal, confidence=0.9), make_pd(tiny_scene, calibration=cal, confidence=0.9)
+    full._may_reach = lambda thr: True
+    k, n_exits, n_skipped = tiny_scene.k, 0, 0
+    for trial in range(300):
+        R = rng.dirichlet(np.full(k, 0.05 if trial % 2 else 5.0))
+        if trial % 3 == 0:  # all the mass near one location, just above or below the confidence
+            j = int(rng.integers(k))
+            near = full.near[j] > 0
+            R = np.where(near, R, 0.0) * (0.9 + rng.uniform(-0.01, 0.01)) / np.where(near, R, 0.0).sum() + \
+                np.where(near, 0.0, R) * 0.1 / np.where(near, 0.0, R).sum()
+        pose = int(rng.integers(tiny_scene.n))
+        for pd in (fast, full):
+            pd.R, pd.moves = R.copy(), 0
+        a, b = fast._exit(no_det(tiny_scene, pose)), full._exit(no_det(tiny_scene, pose))
+        assert a == b
+        n_exits += a is not None
+        n_skipped += not fast._may_reach(0.9)
+    assert n_exits > 5 and n_skipped > 100  # both branches taken

@@ -161,6 +161,7 @@ class ProbTermination(TerminationRule):
             self._d2 = _sq_dists(self.locations)
             # 1.0 where two locations are within merge_radius: R's mass near each j is near @ R
             self.near = (self._d2 <= o.merge_radius ** 2).astype(float)
+            self._most_near = int(self.near.sum(axis=1).max())  # the largest neighbourhood
             self.repeat_near = self._d2 <= REPEAT_RADIUS ** 2
         else:
             self.sigma = o.sigma if o.sigma is not None else 0.3
@@ -278,13 +279,23 @@ class ProbTermination(TerminationRule):
             score = self.R
             thr = self.tau
         else:
-            score = self.near @ self.R  # mass within merge_radius of each j
             thr = self.options.confidence
+            if not self._may_reach(thr):
+                return None
+            score = self.near @ self.R  # mass within merge_radius of each j
         inview = np.flatnonzero(obs.fov & (score >= thr))
         if inview.size == 0:
             return None
         j = int(inview[np.argmax(self.R[inview])])
         return Exit(j, (float(self.locations[j, 0]), float(self.locations[j, 1])), "probability")
+
+    def _may_reach(self, thr: float) -> bool:
+        """False when no location's mass within merge_radius can reach ``thr``: a
+        neighbourhood holds at most the ``_most_near`` largest entries of R. A cheap test
+        (no k × k product) with a margin far above rounding, so the exit is unchanged."""
+        m = self._most_near
+        top = self.R if m >= self.k else np.partition(self.R, self.k - m)[self.k - m:]
+        return float(top.sum()) >= thr - 1e-9
 
     def posterior(self):
         """R with the ``derived`` model (a calibrated posterior); None with paper/floor."""
