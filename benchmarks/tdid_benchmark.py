@@ -3,6 +3,7 @@
     python benchmarks/tdid_benchmark.py                         # full: 8 scenes, 5 methods
     python benchmarks/tdid_benchmark.py --max-episodes 10       # a sample per scene
     python benchmarks/tdid_benchmark.py --check --max-episodes 4 --scenes syn_easy_1
+    python benchmarks/tdid_benchmark.py --cold-only --against results/tdid   # same records as a kept run?
 
 Runs ``avskit eval --detector tdid`` with a fresh detection cache (``$AVSKIT_CACHE`` is
 pointed at a temporary folder; the benchmark scenes are linked in from the user cache so
@@ -40,6 +41,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-episodes", type=int, default=None)
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--check", action="store_true", help="also cache=false and 1 worker; compare records")
+    ap.add_argument("--cold-only", action="store_true", help="only the cold-cache run")
+    ap.add_argument("--against", default=None, help="an earlier run's output folder: compare its records too")
     args = ap.parse_args(argv)
 
     from avskit.paths import cache_root
@@ -70,8 +73,11 @@ def main(argv: list[str] | None = None) -> int:
 
         print(f"scenes {len(names)}, methods {len(methods)}, workers {args.workers or os.cpu_count()}")
         cold = run("cold cache", args.workers, {})
-        warm = run("warm cache", args.workers, {})
-        runs = {"cold": _records(cold), "warm": _records(warm)}
+        runs = {"cold": _records(cold)}
+        if not args.cold_only:
+            runs["warm"] = _records(run("warm cache", args.workers, {}))
+        if args.against:
+            runs[f"records of {args.against}"] = _records(Path(args.against))
         if args.check:
             runs["no cache"] = _records(run("no cache", args.workers, {"cache": "false"}))
             runs["1 worker"] = _records(run("warm cache, 1 worker", 1, {}))

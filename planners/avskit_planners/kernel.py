@@ -208,7 +208,6 @@ def simulate(succ, acts, nlegal, roll, roll_uniform, seen, rewards, ucb_tab, dis
             path_r[plen] = rewards[2 * found + rev]
             plen += 1
             depth += 1
-            steps += 1
             if found:
                 break
             child = ch_child[node, act]
@@ -238,7 +237,6 @@ def simulate(succ, acts, nlegal, roll, roll_uniform, seen, rewards, ucb_tab, dis
                     rev = 1 if (vis[w] & bit) != 0 else 0
                     tail += disc * rewards[2 * found + rev]
                     depth += 1
-                    steps += 1
                     if found:
                         break
                     if track_visits:
@@ -259,6 +257,7 @@ def simulate(succ, acts, nlegal, roll, roll_uniform, seen, rewards, ucb_tab, dis
                 node_n[nd] += 1
         if plen > 0 and path_node[plen - 1] != node:
             node_n[node] += 1  # the last node entered (not the root): count its visit
+        steps += depth  # every simulated step, in the tree or the rollout, is one depth
         done += 1
     rng_state[0] = s
     meta[M_NODES] = n_nodes
