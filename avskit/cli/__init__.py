@@ -114,7 +114,11 @@ _plugin_commands()
 
 
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point (this process is ours: its allocator keeps freed memory,
+    as eval workers' do, avskit/threads.py)."""
+    from ..threads import keep_freed_memory
+
+    keep_freed_memory()
     app()
 
 

@@ -15,7 +15,7 @@ from collections import deque
 from typing import Any, Iterator
 
 from ..errors import AvskitError, MissingExtraError
-from ..threads import THREAD_ENV, limit_threads  # noqa: F401  (THREAD_ENV: re-exported by avskit.evaluation)
+from ..threads import THREAD_ENV, keep_freed_memory, limit_threads  # noqa: F401  (THREAD_ENV: re-exported by avskit.evaluation)
 from .plan import MethodPlan, Task, _register_plugins
 from .signals import sigint_blocked
 from .store import record_line
@@ -101,6 +101,7 @@ def _init_pool_worker(payload: dict, scene_blobs: dict, threads: int = 1) -> Non
     """
     global _WORKER
     limit_threads(threads)
+    keep_freed_memory()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
     _WORKER = _Worker(payload, scene_blobs)
@@ -109,6 +110,8 @@ def _init_pool_worker(payload: dict, scene_blobs: dict, threads: int = 1) -> Non
 def _init_ray_worker(payload: dict, scenes_ref) -> None:
     global _WORKER
     import ray
+
+    keep_freed_memory()
 
     blobs = ray.get(scenes_ref) if isinstance(scenes_ref, ray.ObjectRef) else scenes_ref
     _WORKER = _Worker(payload, blobs)
