@@ -559,3 +559,24 @@ def test_workers_cap_numba_threads(numba_first):
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "1"
+
+
+def test_workers_keep_freed_memory(monkeypatch):
+    """Eval workers tune glibc's malloc (avskit/threads.py); opt-out and non-glibc are no-ops."""
+    import sys
+
+    from avskit.threads import keep_freed_memory
+
+    monkeypatch.setenv("AVSKIT_MALLOC", "default")
+    assert keep_freed_memory() is False
+    monkeypatch.delenv("AVSKIT_MALLOC")
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL("libc.so.6").mallopt
+        except (OSError, AttributeError):
+            pytest.skip("not glibc")
+        assert keep_freed_memory() is True
+    monkeypatch.setattr(sys, "platform", "darwin")
+    assert keep_freed_memory() is False

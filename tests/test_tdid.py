@@ -367,3 +367,17 @@ def test_detection_cache_rows_are_remembered_in_the_process(tmp_path):
     fresh = DetectionCache(tmp_path, "k").get(s, 3, 1)
     assert fresh[0].tobytes() == got[0].tobytes() and fresh[1].tobytes() == got[1].tobytes()
     assert DetectionCache(tmp_path, "k").get(s, 4, 1) is None
+
+
+def test_stage6_candidate_and_its_calibration_load():
+    """The candidate checkpoint shipped beside the default (weights/README.md) is usable as documented."""
+    from avskit.calibration import load_calibration
+
+    path = DEFAULT_CHECKPOINT.parent / "tdid_stage6.pt"
+    model, meta = load_checkpoint(path)
+    assert model.config["image_width"] == 320 and meta["init"] == "tdid_stage5.pt"
+    cal = load_calibration(str(path.with_suffix(".calibration.json")))
+    dm = cal.model(1)
+    assert 0.3 < dm.recall < 0.6 and 0.25 < dm.repeat < 0.4
+    det = get_registry().create("detector", "tdid", {"checkpoint": str(path), "threads": "1", "cache": "false"})
+    assert det.default_calibration() is None  # another checkpoint: its calibration is passed explicitly
