@@ -426,6 +426,13 @@ def test_kill_and_resume(tmp_path):
     assert sorted_lines(ep) == full
 
 
+def default_sigint() -> None:
+    """In a child about to run the CLI: Ctrl-C as a terminal user has it. A test suite
+    started as a background job (``cmd &`` in a script) runs with SIGINT ignored, and an
+    ignored signal stays ignored in every child, so the CLI would never see one."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize("workers", ["1", "2"])
 def test_sigint_exits_130_cleanly(tmp_path, workers):
     out = tmp_path / "int"
@@ -433,7 +440,7 @@ def test_sigint_exits_130_cleanly(tmp_path, workers):
     cmd = CLI + ["eval", "--out", str(out), "--scenes", "t_hard_1",
            "--methods", METHOD_NEVER, "--detector", "t_noisy", "--detector-opt", "delay=0.005",
            "--plugin", PLUGIN.split(".")[-1], "--workers", workers]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=default_sigint)
     ep = out / "episodes.jsonl"
     deadline = time.time() + 60
     while time.time() < deadline and not (ep.exists() and ep.stat().st_size > 0):

@@ -38,6 +38,7 @@ def _eval_args(out: Path, *extra: str, plugin: str = fx.PLUGIN) -> list[str]:
 
 def _spawn(out: Path, *extra: str, **kw) -> subprocess.Popen:
     """``avskit eval`` in a subprocess of its own session (so a signal can go to its group)."""
+    kw.setdefault("preexec_fn", fx.default_sigint)
     return subprocess.Popen(fx.CLI + _eval_args(out, *extra, plugin=fx.PLUGIN.split(".")[-1]), env=_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, **kw)
 
