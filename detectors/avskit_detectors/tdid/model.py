@@ -119,6 +119,7 @@ class TDID(nn.Module):
             nn.init.normal_(m.weight, std=0.01)
             nn.init.zeros_(m.bias)
         self.register_buffer("base_anchors", torch.from_numpy(make_anchors(cfg)), persistent=False)
+        self._anchor_grids: dict = {}  # (hf, wf, device) -> anchors(hf, wf)
 
     def embed_targets(self, views: torch.Tensor) -> torch.Tensor:
         """(B, T, 3, h, w) views → (B, T, C) global-max-pooled embeddings."""
@@ -194,11 +195,10 @@ class TDID(nn.Module):
 
         Computed once per feature size (the same grid for every frame of that size); the
         tensor is shared: do not modify it in place."""
-        cache = self.__dict__.setdefault("_anchor_grids", {})
         key = (hf, wf, self.base_anchors.device)
-        grid = cache.get(key)
+        grid = self._anchor_grids.get(key)
         if grid is None:
-            grid = cache[key] = self._anchor_grid(hf, wf)
+            grid = self._anchor_grids[key] = self._anchor_grid(hf, wf)
         return grid
 
     def _anchor_grid(self, hf: int, wf: int) -> torch.Tensor:
