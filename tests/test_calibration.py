@@ -134,3 +134,11 @@ def test_cli_train_tdid_tiny(tmp_path, tiny_source):
 
     model, meta = load_checkpoint(out)
     assert meta["steps"] >= 1 and meta["scenes"] == ["tiny_a"]
+    # fine-tuning with other settings: the checkpoint carries them (it is run with them)
+    out2 = tmp_path / "ck2.pt"
+    r = CliRunner().invoke(_app(), ["detectors", "train", "tdid", "--scenes", "tiny_a", "--out", str(out2),
+                                    "--epochs", "0.02", "--batch", "2", "--init", str(out), "--image-width", "192",
+                                    "--target-grid", "2"])
+    assert r.exit_code == 0, r.output
+    model2, _ = load_checkpoint(out2)
+    assert model2.config["image_width"] == 192 and model2.config["target_grid"] == 2

@@ -71,6 +71,55 @@ def test_detector_factored_head_matches_the_forward_pass(tmp_path, monkeypatch):
         assert np.allclose([d.score for d in a], [d.score for d in b], atol=1e-5)
 
 
+def test_grid_embedding_correlates_where_colours_sit():
+    torch.manual_seed(0)
+    m = TDID(dict(TINY, target_grid=2)).eval()
+    img, views = _inputs(b=1, h=40, w=56)
+    with torch.no_grad():
+        for p in m.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+        fs, emb = m.features(img), m.embed_targets(views)
+        assert emb.shape == (1, 2, 16, 2, 2)
+        assert torch.equal(emb.amax(dim=(3, 4)), TDID.embed_targets(_as_global(m), views))
+        # the cross-correlation, written out: out[y, x] = sum_pq fs[y + p, x + q] k[p, q] / 4
+        k = emb[:, 0]
+        ref = torch.zeros_like(fs)
+        h, w = fs.shape[2:]
+        for p in range(2):
+            for q in range(2):
+                shifted = torch.zeros_like(fs)
+                shifted[:, :, :h - p, :w - q] = fs[:, :, p:, q:]
+                ref += shifted * k[:, :, p, q, None, None]
+        assert torch.allclose(m.xcorr(fs, k), ref / 4, atol=1e-6)
+        cls, box = m(None, None, emb=emb, fs=fs)
+        fcls, fbox = m.factored_forward(fs, m.frame_head(fs), m.target_head(emb))
+    assert torch.allclose(cls, fcls, atol=1e-4, rtol=1e-4) and torch.allclose(box, fbox, atol=1e-4, rtol=1e-4)
+    assert cls.abs().max() > 0.1
+    with pytest.raises(ValueError, match="target_grid"):
+        make_config(dict(TINY, target_grid=0))
+
+
+def _as_global(m):
+    """``m`` seen as a target_grid = 1 network (same weights)."""
+    g = TDID(dict(m.config, target_grid=1))
+    g.load_state_dict(m.state_dict())
+    return g.eval()
+
+
+def test_fine_tuning_keeps_the_settings_it_was_given():
+    # a network fine-tuned at another input width (or with a grid embedding) is saved with
+    # that config; before, it kept the initial checkpoint's and was run at its width
+    from avskit_detectors.tdid.train import initial_model
+
+    torch.manual_seed(0)
+    m0 = TDID(TINY)
+    m = initial_model(make_config(dict(TINY, image_width=96, target_grid=2)), m0)
+    assert m.config["image_width"] == 96 and m.config["target_grid"] == 2
+    assert all(torch.equal(a, b) for a, b in zip(m.state_dict().values(), m0.state_dict().values()))
+    with pytest.raises(ValueError, match="does not fit"):
+        initial_model(make_config(dict(TINY, channels=32)), m0)
+
+
 def test_full_backbone_is_vgg16_bn_stride_16():
     m = TDID("full")
     convs = [x for x in m.features if isinstance(x, torch.nn.Conv2d)]

@@ -41,6 +41,7 @@ def train(
     other_object_negatives: float = typer.Option(0.0, min=0.0, max=1.0, help="Fraction of negative samples that show another target (cropped around it) with this target's views."),
     other_weight: float = typer.Option(1.0, min=0.0, help="Weight of the CE of anchors on the other targets in the frame, as background (0 = off)."),
     target_size: Optional[int] = typer.Option(None, min=8, help="Side of the target views at the network's input (default: the config's; small 32, full 80)."),
+    target_grid: Optional[int] = typer.Option(None, min=1, max=4, help="Target embedding: 1 = global max-pool of each view (the paper's; the configs' default), g > 1 = a g x g grid, correlated with the scene features depthwise (model.py)."),
 ) -> None:
     """Train a TDID network on scenes' frames and target views and save a checkpoint."""
     if detector != "tdid":
@@ -59,20 +60,27 @@ def train(
 
         limit_threads(threads)
         torch.set_num_threads(threads)
-    from .tdid.model import CONFIGS
+    from .tdid.model import CONFIGS, make_config
+    from .tdid.train import initial_model
     from .tdid.train import train as run_training
 
     if config not in CONFIGS:
         raise AvskitError(f"unknown TDID config {config!r}; known: {', '.join(CONFIGS)}")
     console = stderr_console()
     names = scene_names(scenes)
-    loaded = load_scenes(names, dataset_root)
     model0 = load_checkpoint(init)[0] if init else None
     cfg = dict(CONFIGS[config]) if model0 is None else dict(model0.config)
     if image_width:
         cfg["image_width"] = int(image_width)
     if target_size:
         cfg["target_size"] = int(target_size)
+    if target_grid:
+        cfg["target_grid"] = int(target_grid)
+    try:
+        initial_model(make_config(cfg), model0)  # a bad config or misfit weights: before reading frames
+    except ValueError as exc:
+        raise AvskitError(f"cannot train from {init or config!r}: {exc}") from None
+    loaded = load_scenes(names, dataset_root)
     model, record = run_training(loaded, cfg, epochs=epochs, batch=batch,
                                  lr=lr, optimizer=optimizer, seed=seed, max_minutes=max_minutes,
                                  max_frames_per_scene=max_frames_per_scene, init=model0,

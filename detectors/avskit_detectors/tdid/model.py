@@ -7,6 +7,14 @@ views; each view's feature map is global-max-pooled to a vector; a correlation b
 ReLU) are concatenated and fused by a 3×3 conv; RPN-style 1×1 heads give 2 objectness
 logits and 4 box deltas per anchor.
 
+Target embedding (``target_grid`` g): g = 1 (the paper's, the default) global-max-pools
+a view's feature map to one vector per view; g > 1 max-pools it to a g × g grid, and the
+correlation branch becomes a depthwise cross-correlation of the scene features with that
+grid (as in Siamese trackers), divided by g², so that it sees *where* colours and
+patterns sit on the object, not only which occur. The difference branch keeps the global
+maximum (the grid's maximum). A g = 1 network computes exactly what it did before the key
+existed.
+
 Backbones: ``full`` = VGG16-BN conv features without the last pool (stride 16, 512
 channels) as in the paper; ``small`` = six conv layers with a stride-2 stem (stride 8, 64
 channels) that train on a CPU in minutes.
@@ -54,6 +62,10 @@ def make_config(name_or_config) -> dict:
     cfg.update(name_or_config)
     if cfg["norm"] not in ("batch", "group"):
         raise ValueError(f"unknown TDID norm {cfg['norm']!r}; known: batch, group")
+    # target_grid is absent from the presets (and from checkpoints before it existed): 1
+    grid = cfg.get("target_grid", 1)
+    if isinstance(grid, bool) or not isinstance(grid, int) or not 1 <= grid <= 4:
+        raise ValueError(f"TDID target_grid must be an integer 1..4, got {grid!r}")
     return cfg
 
 
@@ -122,10 +134,38 @@ class TDID(nn.Module):
         self._anchor_grids: dict = {}  # (hf, wf, device) -> anchors(hf, wf)
 
     def embed_targets(self, views: torch.Tensor) -> torch.Tensor:
-        """(B, T, 3, h, w) views → (B, T, C) global-max-pooled embeddings."""
+        """(B, T, 3, h, w) views → (B, T, C) global-max-pooled embeddings, or (B, T, C, g, g)
+        grid-max-pooled ones with ``target_grid`` g > 1."""
         b, t = views.shape[:2]
         f = self.features(views.flatten(0, 1))
-        return f.amax(dim=(2, 3)).view(b, t, -1)
+        g = self.config.get("target_grid", 1)
+        if g == 1:
+            return f.amax(dim=(2, 3)).view(b, t, -1)
+        return F.adaptive_max_pool2d(f, g).view(b, t, f.shape[1], g, g)
+
+    @staticmethod
+    def xcorr(fs: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+        """Depthwise cross-correlation of features ``fs`` (B, C, H, W) with one view's grid
+        embedding (B, C, g, g), divided by g²; output (B, C, H, W) (zero padding, the extra
+        row/column of an even g on the bottom/right)."""
+        b, c, h, w = fs.shape
+        g = grid.shape[-1]
+        lo = (g - 1) // 2
+        padded = F.pad(fs, (lo, g - 1 - lo, lo, g - 1 - lo)).reshape(1, b * c, h + g - 1, w + g - 1)
+        out = F.conv2d(padded, grid.reshape(b * c, 1, g, g), groups=b * c)
+        return out.view(b, c, h, w) / float(g * g)
+
+    def _correlations(self, fs: torch.Tensor, emb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The two branches' inputs, each (B, T·C, H, W): scene × target and scene − target."""
+        t = emb.shape[1]
+        if emb.dim() == 3:
+            corr = torch.cat([fs * emb[:, i, :, None, None] for i in range(t)], dim=1)
+            diff = torch.cat([fs - emb[:, i, :, None, None] for i in range(t)], dim=1)
+            return corr, diff
+        glob = emb.amax(dim=(3, 4))
+        corr = torch.cat([self.xcorr(fs, emb[:, i]) for i in range(t)], dim=1)
+        diff = torch.cat([fs - glob[:, i, :, None, None] for i in range(t)], dim=1)
+        return corr, diff
 
     def forward(self, image: torch.Tensor | None, views: torch.Tensor | None,
                 emb: torch.Tensor | None = None, fs: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -138,9 +178,7 @@ class TDID(nn.Module):
             fs = self.features(image)
         if emb is None:
             emb = self.embed_targets(views)
-        t = emb.shape[1]
-        corr = torch.cat([fs * emb[:, i, :, None, None] for i in range(t)], dim=1)
-        diff = torch.cat([fs - emb[:, i, :, None, None] for i in range(t)], dim=1)
+        corr, diff = self._correlations(fs, emb)
         corr = F.relu(self.corr_conv(corr))
         diff = F.relu(self.diff_conv(diff))
         return self._heads(corr, diff)
@@ -167,7 +205,11 @@ class TDID(nn.Module):
     #                                                      border too) ┘
     #
     # The same arithmetic up to float rounding (tests/test_tdid.py checks it); half the
-    # multiply-adds per (frame, target), which is what a benchmark pays for.
+    # multiply-adds per (frame, target), which is what a benchmark pays for. With a grid
+    # embedding (target_grid > 1) only the difference branch is factored (it uses the
+    # grid's maximum); the correlation branch is computed as in ``forward`` (folding the
+    # cross-correlation into corr_conv would be wrong at the border, where corr_conv
+    # zero-pads the cross-correlation, not the features).
 
     def frame_head(self, fs: torch.Tensor) -> torch.Tensor:
         """The target-independent part of the difference branch for backbone features ``fs``."""
@@ -178,15 +220,23 @@ class TDID(nn.Module):
     def target_head(self, emb: torch.Tensor) -> "TargetPart":
         """The target-dependent part of the head for one target embedding ``emb`` (1, T, C)."""
         c, t = self.config["channels"], self.config["n_views"]
-        e = emb[0]  # (T, C)
-        wc = (self.corr_conv.weight.view(c, t, c, 3, 3) * e[None, :, :, None, None]).sum(dim=1)
+        grid = emb if emb.dim() == 5 else None
+        e = (emb.amax(dim=(3, 4)) if grid is not None else emb)[0]  # (T, C)
         wd = (self.diff_conv.weight.view(c, t, c, 3, 3) * e[None, :, :, None, None]).sum(dim=(1, 2))
+        if grid is not None:
+            return TargetPart(None, wd[:, None], grid)
+        wc = (self.corr_conv.weight.view(c, t, c, 3, 3) * e[None, :, :, None, None]).sum(dim=1)
         return TargetPart(wc, wd[:, None])
 
     def factored_forward(self, fs: torch.Tensor, frame_part: torch.Tensor,
                          target_part: "TargetPart") -> tuple[torch.Tensor, torch.Tensor]:
         """``forward(None, None, emb, fs)`` from :meth:`frame_head` and :meth:`target_head` (batch 1)."""
-        corr = F.relu(F.conv2d(fs, target_part.wc, self.corr_conv.bias, padding=1))
+        if target_part.grid is not None:
+            t = target_part.grid.shape[1]
+            xc = torch.cat([self.xcorr(fs, target_part.grid[:, i]) for i in range(t)], dim=1)
+            corr = F.relu(self.corr_conv(xc))
+        else:
+            corr = F.relu(F.conv2d(fs, target_part.wc, self.corr_conv.bias, padding=1))
         diff = F.relu(frame_part - target_part.offset(tuple(fs.shape[2:])))
         return self._heads(corr, diff)
 
@@ -212,12 +262,13 @@ class TDID(nn.Module):
 
 class TargetPart:
     """:meth:`TDID.target_head` of one target: the correlation weights ``wc`` (C, C, 3, 3)
-    and the difference branch's offset kernel ``wd`` (C, 1, 3, 3), whose map over a
-    feature grid (a 1-channel conv of ones) is the same for every frame of that size and
-    is computed once per size."""
+    (or, with a grid embedding, ``wc`` None and the grid (1, T, C, g, g) itself) and the
+    difference branch's offset kernel ``wd`` (C, 1, 3, 3), whose map over a feature grid
+    (a 1-channel conv of ones) is the same for every frame of that size and is computed
+    once per size."""
 
-    def __init__(self, wc: torch.Tensor, wd: torch.Tensor) -> None:
-        self.wc, self.wd = wc, wd
+    def __init__(self, wc: torch.Tensor | None, wd: torch.Tensor, grid: torch.Tensor | None = None) -> None:
+        self.wc, self.wd, self.grid = wc, wd, grid
         self._offsets: dict[tuple[int, int], torch.Tensor] = {}
 
     def offset(self, shape: tuple[int, int]) -> torch.Tensor:

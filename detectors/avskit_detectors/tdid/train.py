@@ -266,6 +266,22 @@ def make_optimizer(model: TDID, optimizer: str = "adam", lr: float | None = None
     raise AvskitError(f"unknown optimizer {optimizer!r}; use adam or sgd")
 
 
+def initial_model(cfg: dict, init: TDID | None = None) -> TDID:
+    """A network with config ``cfg`` and, if given, the weights of ``init``.
+
+    ``cfg`` may change what no weight's shape depends on (input width, view size, target
+    grid): the fine-tuned network is saved, and run, with ``cfg``. (Before, it kept the
+    initial checkpoint's config, so a network fine-tuned at 480 px was saved as, and run
+    at, 320 px.) ValueError if the weights do not fit."""
+    model = TDID(cfg)
+    if init is not None:
+        try:
+            model.load_state_dict(init.state_dict())
+        except RuntimeError as exc:
+            raise ValueError(f"the initial checkpoint does not fit the config: {str(exc).splitlines()[0]}") from None
+    return model
+
+
 def train(scenes, config: str | dict = "small", *, epochs: float = 5.0, batch: int = 5, lr: float | None = None,
           optimizer: str = "adam", seed: int = 0, max_minutes: float | None = None,
           max_frames_per_scene: int | None = None, log=print, init: TDID | None = None,
@@ -280,6 +296,7 @@ def train(scenes, config: str | dict = "small", *, epochs: float = 5.0, batch: i
     still ends with a decayed learning rate (the record says when it stopped early).
     """
     cfg = make_config(config)
+    model = initial_model(cfg, init)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     gen = torch.Generator().manual_seed(seed)
@@ -288,7 +305,6 @@ def train(scenes, config: str | dict = "small", *, epochs: float = 5.0, batch: i
     data = collect(scenes, cfg, max_frames_per_scene=max_frames_per_scene, rng=rng, log=log)
     n_frames = len(data.frames)
     log(f"{n_frames} frames, {len(data.positives)} positive samples, read in {time.time() - t0:.0f}s")
-    model = init if init is not None else TDID(cfg)
     model.train()
     opt = make_optimizer(model, optimizer, lr)
     per_epoch = max(1, int(math.ceil(len(data.positives) / 0.6 / batch)))
