@@ -108,9 +108,13 @@ def claims(folder: Path) -> list[str]:
 
 
 def main(argv: list[str]) -> int:
-    if not argv:
+    if not argv or argv[0] in ("-h", "--help"):
         print(__doc__)
-        return 2
+        return 0 if argv else 2
+    for arg in argv:  # every folder checked before anything is printed
+        if not (Path(arg) / "episodes.jsonl").is_file():
+            print(f"error: {arg} is not an 'avskit eval' results folder (no episodes.jsonl)", file=sys.stderr)
+            return 2
     for arg in argv:
         folder = Path(arg)
         print(f"\n**{folder.name}** (paired over identical episodes; ± one standard error)\n")

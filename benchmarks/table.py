@@ -14,7 +14,8 @@ from pathlib import Path
 
 
 def table(folder: Path) -> str:
-    rows = list(csv.DictReader(open(folder / "summary.csv")))
+    with open(folder / "summary.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
     overall = {r["method"]: r for r in rows if r["level"] == "overall"}
     pooled = {r["method"]: r for r in rows if r["level"] == "pooled"}
     out = ["| method | N | SR ↑ | APL ↓ | SPL ↑ | localisation | docking | other |",
@@ -29,7 +30,20 @@ def table(folder: Path) -> str:
     return "\n".join(out)
 
 
+def main(argv: list[str]) -> int:
+    if not argv or argv[0] in ("-h", "--help"):
+        print(__doc__)
+        return 0 if argv else 2
+    try:
+        tables = [(Path(a).name, table(Path(a))) for a in argv]  # all read before anything is printed
+    except (OSError, KeyError, ValueError) as exc:
+        print(f"error: cannot read a results folder's summary.csv ({type(exc).__name__}: {exc})", file=sys.stderr)
+        return 2
+    for name, text in tables:
+        print(f"\n**{name}**\n")
+        print(text)
+    return 0
+
+
 if __name__ == "__main__":
-    for a in sys.argv[1:]:
-        print(f"\n**{Path(a).name}**\n")
-        print(table(Path(a)))
+    sys.exit(main(sys.argv[1:]))
