@@ -418,15 +418,20 @@ def test_detection_cache_rows_are_remembered_in_the_process(tmp_path):
     assert DetectionCache(tmp_path, "k").get(s, 4, 1) is None
 
 
-def test_stage6_candidate_and_its_calibration_load():
-    """The candidate checkpoint shipped beside the default (weights/README.md) is usable as documented."""
+@pytest.mark.parametrize("name, grid", [("tdid_stage6.pt", 1), ("tdid_grid2.pt", 2)])
+def test_candidate_checkpoints_and_their_calibrations_load(name, grid):
+    """The candidate checkpoints shipped beside the default (weights/README.md) are usable as documented."""
     from avskit.calibration import load_calibration
 
-    path = DEFAULT_CHECKPOINT.parent / "tdid_stage6.pt"
+    path = DEFAULT_CHECKPOINT.parent / name
     model, meta = load_checkpoint(path)
     assert model.config["image_width"] == 320 and meta["init"] == "tdid_stage5.pt"
+    assert model.config.get("target_grid", 1) == grid and meta["config"].get("target_grid", 1) == grid
     cal = load_calibration(str(path.with_suffix(".calibration.json")))
     dm = cal.model(1)
     assert 0.3 < dm.recall < 0.6 and 0.25 < dm.repeat < 0.4
     det = get_registry().create("detector", "tdid", {"checkpoint": str(path), "threads": "1", "cache": "false"})
     assert det.default_calibration() is None  # another checkpoint: its calibration is passed explicitly
+    s = tiny_scene(seed=0, width=160, height=90)
+    det.reset(s, s.targets[1], np.random.default_rng(0))
+    assert isinstance(det.detect(s, 0, s.targets[1]), list)
