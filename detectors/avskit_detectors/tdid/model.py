@@ -155,6 +155,11 @@ class TDID(nn.Module):
         out = F.conv2d(padded, grid.reshape(b * c, 1, g, g), groups=b * c)
         return out.view(b, c, h, w) / float(g * g)
 
+    def _grid_correlation(self, fs: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+        """The correlation branch's input for grid embeddings (B, T, C, g, g): each view's
+        :meth:`xcorr` with ``fs``, stacked to (B, T·C, H, W)."""
+        return torch.cat([self.xcorr(fs, grid[:, i]) for i in range(grid.shape[1])], dim=1)
+
     def _correlations(self, fs: torch.Tensor, emb: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """The two branches' inputs, each (B, T·C, H, W): scene × target and scene − target."""
         t = emb.shape[1]
@@ -163,7 +168,7 @@ class TDID(nn.Module):
             diff = torch.cat([fs - emb[:, i, :, None, None] for i in range(t)], dim=1)
             return corr, diff
         glob = emb.amax(dim=(3, 4))
-        corr = torch.cat([self.xcorr(fs, emb[:, i]) for i in range(t)], dim=1)
+        corr = self._grid_correlation(fs, emb)
         diff = torch.cat([fs - glob[:, i, :, None, None] for i in range(t)], dim=1)
         return corr, diff
 
@@ -232,9 +237,7 @@ class TDID(nn.Module):
                          target_part: "TargetPart") -> tuple[torch.Tensor, torch.Tensor]:
         """``forward(None, None, emb, fs)`` from :meth:`frame_head` and :meth:`target_head` (batch 1)."""
         if target_part.grid is not None:
-            t = target_part.grid.shape[1]
-            xc = torch.cat([self.xcorr(fs, target_part.grid[:, i]) for i in range(t)], dim=1)
-            corr = F.relu(self.corr_conv(xc))
+            corr = F.relu(self.corr_conv(self._grid_correlation(fs, target_part.grid)))
         else:
             corr = F.relu(F.conv2d(fs, target_part.wc, self.corr_conv.bias, padding=1))
         diff = F.relu(frame_part - target_part.offset(tuple(fs.shape[2:])))
