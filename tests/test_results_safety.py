@@ -321,6 +321,53 @@ def test_sigint_right_after_the_last_episode(tmp_path):
     assert "Average" in (out / "summary.md").read_text()
 
 
+def test_interrupt_once_raises_the_first_signal_and_holds_the_rest():
+    from avskit.evaluation.signals import interrupt_once
+
+    before = signal.getsignal(signal.SIGINT)
+    with interrupt_once() as sigs:
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1)  # the handler runs at the next bytecode; the sleep is cut short
+        os.kill(os.getpid(), signal.SIGTERM)  # the clean-up that follows is not interrupted
+        time.sleep(0.05)
+        assert sigs.interrupted
+    with interrupt_once() as sigs:
+        sigs.hold()
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)
+        assert sigs.interrupted
+    assert signal.getsignal(signal.SIGINT) is before
+
+
+@pytest.mark.parametrize("where", ["as the body ends", "in the finally"])
+def test_sigint_after_the_last_episode_leaves_a_finished_run(tmp_path, monkeypatch, where):
+    """The gap the subprocess test above hit once in CI: Ctrl-C after the last episode but
+    before run.json's final entry was protected left the run "running"."""
+    from avskit.evaluation import EvalInterrupted, run_eval
+    from avskit.evaluation import run as run_module
+    from avskit.evaluation import signals
+
+    def interrupt():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.05)
+
+    if where == "as the body ends":  # just before each hold(): where the old code's deferral began too late
+        real_hold = signals.interrupt_once.hold
+        monkeypatch.setattr(signals.interrupt_once, "hold", lambda self: (interrupt(), real_hold(self)))
+    else:
+        real_close = run_module.JsonlWriter.close
+        monkeypatch.setattr(run_module.JsonlWriter, "close", lambda self: (interrupt(), real_close(self)))
+    out = tmp_path / "o"
+    before = signal.getsignal(signal.SIGINT)
+    with pytest.raises(EvalInterrupted) as info:
+        run_eval(fx.config(max_episodes=1), out, workers=1, progress=False)
+    assert info.value.finished
+    run = json.loads((out / "run.json").read_text())["runs"][-1]
+    assert run["status"] == "finished" and run["done"] == len(fx.sorted_lines(out / "episodes.jsonl"))
+    assert signal.getsignal(signal.SIGINT) is before
+
+
 # --------------------------------------------------------------------------- kill / resume
 def test_killed_at_several_points_resumes_to_the_uninterrupted_result(tmp_path):
     from avskit.evaluation import run_eval

@@ -10,9 +10,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import signal
 import sys
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +21,7 @@ from .config import EvalConfig, _fingerprint_conflicts, _providers, _versions, c
 from .executors import EpisodeFailed, _PoolRun, _RayRun, _results_inprocess
 from .plan import _difficulty_from_name, _plugin_paths, _register_plugins, episode_list, plan_methods
 from .progress import _progress
-from .signals import interrupts_deferred
+from .signals import interrupt_once
 from .store import (CONFIG_FIELD, EPISODES_FILE, FOREIGN, TORN, HOLDER_FILE, LOCK_FILE, RUN_FILE, JsonlWriter,
                     ResultsError, _json_default, _write_json_atomic, check_writable, load_run_info, prepare_output, read_episodes,
                     record_key, repair_episodes, writer_lock)
@@ -224,50 +222,47 @@ def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, 
     setup_s = t_run - t0  # plugins, components, scenes (generated on a cache miss), episode list
     writer = JsonlWriter(ep_path)
     runner = None
-    prev_term = None
-    if threading.current_thread() is threading.main_thread():
-        def _on_term(signum, frame):
-            raise KeyboardInterrupt
-        prev_term = signal.signal(signal.SIGTERM, _on_term)
     ok = False
-    try:
-        run_info["runs"].append(this_run)
-        _write_run_json(run_path, run_info)
-        if todo:
-            if ray_address:
-                runner = _RayRun(todo, payload, scenes, workers, ray_address)
-                this_run["workers"] = runner.workers
-            elif n_workers == 1:
-                runner = None
-            else:
-                runner = _PoolRun(todo, payload, scenes, n_workers)
-            results = iter(runner) if runner is not None else _results_inprocess(todo, payload, scenes)
-            with _progress(len(todo), [p.label for p in plans], enabled=progress) as advance:
-                for res in results:
-                    if res[0] == "error":
-                        m, s, tgt, st = res[1]
-                        raise EpisodeFailed(f"episode failed (method {m}, scene {s}, target {tgt}, start {st}, "
-                                            f"seed {res[3]}): {res[2].splitlines()[0]}", res[2])
-                    line = _with_config_id(res[2], ids[res[1][0]])
-                    writer.write(line)
-                    records.append(json.loads(line))
-                    done += 1
-                    advance(res[1][0], res[3])
-                    if on_result is not None:
-                        on_result(line, res[3])
-        ok = True
-    except KeyboardInterrupt:
-        finished = done == len(todo)  # it came after the last episode was written
-        status = "finished" if finished else "interrupted"
-        raise EvalInterrupted(done, ep_path, finished=finished) from None
-    except ResultsError:
-        status = "failed: results not writable"
-        raise
-    except BaseException:
-        status = "failed"
-        raise
-    finally:
-        with interrupts_deferred(reraise=False) as held:  # finalise run.json even under Ctrl-C
+    with interrupt_once() as sigs:  # Ctrl-C / SIGTERM: the first stops the run, later ones wait for run.json
+        try:
+            run_info["runs"].append(this_run)
+            _write_run_json(run_path, run_info)
+            if todo:
+                if ray_address:
+                    runner = _RayRun(todo, payload, scenes, workers, ray_address)
+                    this_run["workers"] = runner.workers
+                elif n_workers == 1:
+                    runner = None
+                else:
+                    runner = _PoolRun(todo, payload, scenes, n_workers)
+                results = iter(runner) if runner is not None else _results_inprocess(todo, payload, scenes)
+                with _progress(len(todo), [p.label for p in plans], enabled=progress) as advance:
+                    for res in results:
+                        if res[0] == "error":
+                            m, s, tgt, st = res[1]
+                            raise EpisodeFailed(f"episode failed (method {m}, scene {s}, target {tgt}, start {st}, "
+                                                f"seed {res[3]}): {res[2].splitlines()[0]}", res[2])
+                        line = _with_config_id(res[2], ids[res[1][0]])
+                        writer.write(line)
+                        records.append(json.loads(line))
+                        done += 1
+                        advance(res[1][0], res[3])
+                        if on_result is not None:
+                            on_result(line, res[3])
+            sigs.hold()  # in the body, not the finally: an interrupt from here on waits, it cannot skip run.json
+            ok = True
+        except KeyboardInterrupt:
+            finished = done == len(todo)  # it came after the last episode was written
+            status = "finished" if finished else "interrupted"
+            raise EvalInterrupted(done, ep_path, finished=finished) from None
+        except ResultsError:
+            status = "failed: results not writable"
+            raise
+        except BaseException:
+            status = "failed"
+            raise
+        finally:
+            sigs.hold()  # finalise run.json even under Ctrl-C
             if runner is not None:
                 try:
                     runner.close(ok)
@@ -285,10 +280,8 @@ def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, 
             except ResultsError:
                 if ok:
                     raise
-        if prev_term is not None:
-            signal.signal(signal.SIGTERM, prev_term)
-        if held.interrupted and ok:  # Ctrl-C while finishing: the run is complete and recorded
-            raise EvalInterrupted(done, ep_path, finished=True)
+    if sigs.interrupted and ok:  # Ctrl-C while finishing: the run is complete and recorded
+        raise EvalInterrupted(done, ep_path, finished=True)
     return EvalResult(out, len(tasks), skipped, done, wall, records, setup_s, run_s)
 
 

@@ -40,6 +40,44 @@ class interrupts_deferred:
         return False
 
 
+class interrupt_once:
+    """Ctrl-C and SIGTERM during a run: the first raises KeyboardInterrupt, later ones are held.
+
+    The run's ``finally`` (closing the workers, writing run.json's final entry) must not be
+    cut short. Deferring signals only once the ``finally`` is entered leaves a gap: an
+    interrupt that lands after the last episode but before the deferral starts escaped it and
+    left run.json "running". So the handler is installed for the whole run, and the body calls
+    :meth:`hold` as its last step; from then on (and after the first interrupt) a signal is only
+    recorded in ``interrupted``. Outside the main thread it does nothing.
+    """
+
+    def __init__(self) -> None:
+        self.holding = False
+        self.interrupted = False
+        self._old: dict = {}
+
+    def __enter__(self) -> "interrupt_once":
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        if self.holding:
+            self.interrupted = True
+            return
+        self.holding = True  # what follows the first interrupt is the clean-up: not interrupted again
+        raise KeyboardInterrupt
+
+    def hold(self) -> None:
+        self.holding = True
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        return False
+
+
 @contextmanager
 def sigint_blocked() -> Iterator[None]:
     """Spawn worker processes inside this block: they start with Ctrl-C ignored.
