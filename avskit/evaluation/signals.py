@@ -9,37 +9,6 @@ from contextlib import contextmanager
 from typing import Iterator
 
 
-class interrupts_deferred:
-    """Hold Ctrl-C and SIGTERM until the block ends, then raise one KeyboardInterrupt.
-
-    Used around the few steps that must finish once started (run.json finalised, the
-    summary written): an interrupt then cannot leave a run "running" or half a report.
-    If the block already raises, that exception wins; either way the interrupt is recorded
-    (``interrupted``), and with ``reraise=False`` the caller decides what it means. Outside the main thread it does nothing (signals go to the main one).
-    """
-
-    def __init__(self, reraise: bool = True) -> None:
-        self.reraise = reraise
-        self.interrupted = False
-        self._old: dict = {}
-
-    def __enter__(self) -> "interrupts_deferred":
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                self._old[sig] = signal.signal(sig, self._hold)
-        return self
-
-    def _hold(self, signum, frame) -> None:
-        self.interrupted = True
-
-    def __exit__(self, exc_type, exc, tb) -> bool:
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-        if self.interrupted and self.reraise and exc_type is None:
-            raise KeyboardInterrupt
-        return False
-
-
 class interrupt_once:
     """Ctrl-C and SIGTERM during a run: the first raises KeyboardInterrupt, later ones are held.
 
@@ -75,6 +44,27 @@ class interrupt_once:
     def __exit__(self, exc_type, exc, tb) -> bool:
         for sig, old in self._old.items():
             signal.signal(sig, old)
+        return False
+
+
+class interrupts_deferred(interrupt_once):
+    """Hold Ctrl-C and SIGTERM until the block ends, then raise one KeyboardInterrupt.
+
+    Used around the few steps that must finish once started (the summary written after an
+    interrupt): an interrupt then cannot leave half a report. If the block already raises,
+    that exception wins; either way the interrupt is recorded (``interrupted``), and with
+    ``reraise=False`` the caller decides what it means. Outside the main thread it does nothing.
+    """
+
+    def __init__(self, reraise: bool = True) -> None:
+        super().__init__()
+        self.holding = True
+        self.reraise = reraise
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        super().__exit__(exc_type, exc, tb)
+        if self.interrupted and self.reraise and exc_type is None:
+            raise KeyboardInterrupt
         return False
 
 
