@@ -8,9 +8,9 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .api import build_components, create_component, load_scene
-from .episode import Components, EpisodeRecord, episode_seed, run_episode
-from .metrics import summarise
+from avskit.api import build_components, create_component, load_scene
+from avskit.run.episode import Components, EpisodeRecord, episode_seed, run_episode
+from avskit.results.metrics import summarise
 
 __all__ = ["__version__", "load_scene", "create_component", "build_components", "run_episode", "summarise",
            "Components", "EpisodeRecord", "episode_seed"]

@@ -27,13 +27,15 @@ Any single component, by kind and name, with options checked like the CLI's::
 """
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Iterable
 
-from .episode import Components
-from .errors import AvskitError
-from .methods import DEFAULT_METHOD, MethodSpec, resolve_method
-from .registry import get_registry
-from .scene import Scene
+from avskit.run.episode import Components
+from avskit.errors import AvskitError
+from avskit.interfaces import SLOTS
+from avskit.run.methods import DEFAULT_METHOD, MethodSpec, resolve_method
+from avskit.registry import get_registry
+from avskit.scene import Scene
+from avskit.scene.names import BENCHMARK_SCENES, DIFFICULTIES
 
 
 def load_scene(name: str, dataset_root: str | None = None, source: str | None = None) -> Scene:
@@ -61,8 +63,6 @@ def load_scene(name: str, dataset_root: str | None = None, source: str | None = 
                       " (AVD scenes need --dataset-root)")
 
 
-#: the slots of a method, as keys of ``build_components(options=...)``
-SLOTS = ("planner", "belief", "termination", "docking", "detector")
 
 
 def create_component(kind: str, name: str, /, **options: Any):
@@ -103,3 +103,53 @@ def build_components(method: str | MethodSpec = DEFAULT_METHOD, *, detector: str
              "docking": spec.docking, "detector": detector}
     built = {slot: reg.create(slot, names[slot], opts.get(slot), labels=labels.get(slot)) for slot in SLOTS}
     return spec, Components(**built)
+
+
+#: how a benchmark group is written in ``--scenes`` (a bare name is always one scene)
+GROUP_PREFIX = "benchmark:"
+
+
+def resolve_scene_names(text: str | Iterable[str], dataset_root: str | None = None) -> list[str]:
+    """``a,b`` → those scenes; ``benchmark`` → all 8 benchmark scenes;
+    ``benchmark:easy|medium|hard`` → that difficulty's benchmark scenes (AVD scans with a
+    dataset root, synthetic otherwise).
+
+    A bare name is one scene, the same one ``avskit search --scene`` runs: ``easy`` is the
+    quick synthetic scene, ``hard-3`` a quick scene with seed 3, ``syn_easy_1`` a benchmark
+    scene.
+    """
+    items = [s.strip() for s in (text.split(",") if isinstance(text, str) else text)]
+    table = BENCHMARK_SCENES["avd"] if dataset_root else synthetic_benchmark()
+    out: list[str] = []
+    for item in items:
+        if not item:
+            continue
+        if item == "benchmark":
+            names = [n for d in DIFFICULTIES for n in table[d]]
+        elif item.startswith(GROUP_PREFIX):
+            group = item[len(GROUP_PREFIX):]
+            if group not in table:
+                raise AvskitError(f"unknown benchmark group {item!r}; known: benchmark, "
+                                  + ", ".join(GROUP_PREFIX + d for d in DIFFICULTIES))
+            names = list(table[group])
+        else:
+            names = [item]
+        out += [n for n in names if n not in out]
+    if not out:
+        raise AvskitError("no scenes given (--scenes a,b | benchmark | benchmark:easy|medium|hard)")
+    return out
+
+
+def synthetic_benchmark() -> dict[str, tuple[str, ...]]:
+    """The synthetic source's own benchmark list (``benchmark: True``), else the constants."""
+    try:
+        listed = get_registry().create("scene_source", "synthetic").list_scenes()
+        table: dict[str, list[str]] = {}
+        for s in listed:
+            if s.get("benchmark") and s.get("difficulty") in DIFFICULTIES:
+                table.setdefault(s["difficulty"], []).append(s["name"])
+        if all(table.get(d) for d in DIFFICULTIES):
+            return {d: tuple(table[d]) for d in DIFFICULTIES}
+    except Exception:  # no synthetic source: the documented names
+        pass
+    return BENCHMARK_SCENES["synthetic"]

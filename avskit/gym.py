@@ -10,9 +10,9 @@ Learned policies run on the same scenes, episodes and success rule as the planne
 
 (``gymnasium.make("avskit.gym:avskit/AVS-v0", ...)`` imports this module itself.)
 
-The episode is the AVD protocol of :mod:`avskit.episode`: the agent starts at a pose,
+The episode is the AVD protocol of :mod:`avskit.run.episode`: the agent starts at a pose,
 has at most ``max_moves`` moves (200) and succeeds if it ends the episode in one of the
-target's destination poses. The real agent is :class:`avskit.episode.EpisodeEnv` — the
+target's destination poses. The real agent is :class:`avskit.run.episode.EpisodeEnv` — the
 same pose graph, illegal-move rule and detector call as ``run_episode`` — so this module
 adds only the Gymnasium surface:
 
@@ -33,10 +33,10 @@ adds only the Gymnasium surface:
   goal shaping for training) are 0 by default, not in the paper.
 * **reset** — ``options={"target": id or name, "start": pose}`` is that ``avskit eval``
   episode (the episode's random stream, e.g. a ``sim`` detector's, is seeded with
-  :func:`avskit.episode.episode_seed` of (``eval_seed``, scene, target, start) as in
+  :func:`avskit.run.episode.episode_seed` of (``eval_seed``, scene, target, start) as in
   ``avskit eval``); without options a (target, AVDB start) pair is drawn from the seed.
 * **info** at the end of an episode: ``success``, ``error_type``, ``path_length``,
-  ``shortest_path_length`` and ``record``, the :class:`avskit.episode.EpisodeRecord`.
+  ``shortest_path_length`` and ``record``, the :class:`avskit.run.episode.EpisodeRecord`.
 
 gymnasium is the optional extra ``avskit[gym]``; nothing else in avskit imports it.
 """
@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import AvskitError, MissingExtraError, OptionError
+from avskit.errors import AvskitError, MissingExtraError, OptionError
 
 try:
     import gymnasium
@@ -55,9 +55,10 @@ try:
 except ImportError:  # pragma: no cover - depends on the install
     raise MissingExtraError('avskit.gym needs gymnasium: pip install "avskit[gym]"') from None
 
-from .episode import MAX_MOVES, EpisodeEnv, EpisodeRecord, episode_seed, termination_posterior
-from .interfaces import BeliefStep
-from .scene import Scene, Target
+from avskit.run.checks import termination_posterior
+from avskit.run.episode import MAX_MOVES, EpisodeEnv, EpisodeRecord, episode_seed
+from avskit.interfaces import BeliefStep
+from avskit.scene import Scene, Target
 
 ENV_ID = "avskit/AVS-v0"
 
@@ -142,8 +143,8 @@ class AVSEnv(gymnasium.Env):
                  termination: str = "prob", termination_options: dict[str, Any] | None = None,
                  illegal_move: str = "end", max_detections: int = 4, target_view_size: int = 64,
                  method: str = "policy", render_mode: str | None = None) -> None:
-        from .api import load_scene
-        from .registry import get_registry
+        from avskit.api import load_scene
+        from avskit.registry import get_registry
 
         if isinstance(observations, str):  # "pose,target" as well as ["pose", "target"]
             observations = [k.strip() for k in observations.split(",") if k.strip()]

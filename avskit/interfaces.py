@@ -6,7 +6,7 @@ the *classes* (see :mod:`avskit.hookspecs`); the registry instantiates them with
 Heavy imports (numba, torch, OpenCV) belong inside methods, so that listing plugins
 stays instant.
 
-Per episode, the runner (:mod:`avskit.episode`) calls ``reset`` on every component, then
+Per episode, the runner (:mod:`avskit.run.episode`) calls ``reset`` on every component, then
 alternates detect → terminate? → belief update → plan. Every random draw takes the
 episode's ``numpy.random.Generator``.
 """
@@ -18,8 +18,10 @@ from typing import TYPE_CHECKING, ClassVar, Iterable, Protocol
 
 import numpy as np
 
+from avskit.runtime.fileio import to_jsonable
+
 if TYPE_CHECKING:
-    from .scene import Scene, Target
+    from avskit.scene import Scene, Target
 
 #: Detections below this score are ignored (paper §3.3.2: "greater than 0.9").
 SCORE_THRESHOLD = 0.9
@@ -49,17 +51,7 @@ class Component:
         from dataclasses import asdict, is_dataclass
 
         opts = asdict(self.options) if is_dataclass(self.options) else {}
-        return {"name": self.name, "options": {k: _jsonable(v) for k, v in opts.items()}}
-
-
-def _jsonable(v):
-    if isinstance(v, (str, int, float, bool)) or v is None:
-        return v
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    return str(v)
+        return {"name": self.name, "options": {k: to_jsonable(v) for k, v in opts.items()}}
 
 
 # --------------------------------------------------------------------------- data records
@@ -69,7 +61,7 @@ class Detection:
 
     ``point`` is the detection's map point (world x, y). A detector that knows it (``gt``,
     ``sim``) fills it in; otherwise the runner localises the box with depth
-    (:mod:`avskit.localisation`). ``location`` is the nearest candidate location index.
+    (:mod:`avskit.scene.localisation`). ``location`` is the nearest candidate location index.
     """
 
     box: tuple[float, float, float, float]  # xmin, ymin, xmax, ymax
@@ -223,6 +215,13 @@ class Planner(Component):
         """After the real (a, o): move the tree root; return the particles stored in that node."""
         return None
 
+
+#: The slots of a search: one component of each kind but the scene source, in this order.
+#: A method preset fills the first four (:data:`PRESET_SLOTS`); the detector is chosen for
+#: all methods alike. Options are addressed per slot (``-o planner.n_sims=256``).
+SLOTS: tuple[str, ...] = ("planner", "belief", "termination", "docking", "detector")
+#: the slots a method preset (``pomp``, ``pomp-be-pd``, ...) fills
+PRESET_SLOTS: tuple[str, ...] = ("belief", "termination", "docking", "planner")
 
 COMPONENT_KINDS: dict[str, type[Component]] = {
     "scene_source": SceneSource,

@@ -19,23 +19,20 @@ Registration rules (the result never depends on the order entry points are found
 """
 from __future__ import annotations
 
-import dataclasses
 import difflib
 import importlib.metadata as md
 import os
 import sys
-import types
-import typing
 from collections import Counter
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Mapping
 
 import pluggy
 
-from . import hookspecs
-from .errors import AmbiguousComponentError, AvskitError, OptionError, UnknownComponentError
-from .interfaces import COMPONENT_KINDS, Component
+from avskit import hookspecs
+from avskit.errors import AmbiguousComponentError, AvskitError, UnknownComponentError
+from avskit.interfaces import COMPONENT_KINDS, Component
+from avskit.options import OptionInfo, check_option, option_infos, parse_option_pairs, parse_options
 
 KIND_LABELS = {
     "scene_source": "scene source", "detector": "detector", "belief": "belief",
@@ -95,16 +92,6 @@ class PluginInfo:
     note: str = ""
     components: list[str] = field(default_factory=list)  # "belief explore", ...
     hooks: list[str] = field(default_factory=list)
-
-
-@dataclass(frozen=True)
-class OptionInfo:
-    """One component option as ``avskit plugins`` shows it."""
-
-    name: str
-    type: str
-    default: Any
-    help: str
 
 
 @dataclass
@@ -362,188 +349,6 @@ def _new_manager() -> pluggy.PluginManager:
     pm = pluggy.PluginManager(hookspecs.PROJECT)
     pm.add_hookspecs(hookspecs)
     return pm
-
-
-def _type_name(typ: Any) -> str:
-    """``int``, ``float | None``, ``tuple[int, ...]``: how ``avskit plugins`` shows a type."""
-    if isinstance(typ, type) and not typing.get_args(typ):
-        return typ.__name__
-    return str(typ).replace("typing.", "").replace("NoneType", "None")
-
-
-def _is_union(typ: Any) -> bool:
-    return typing.get_origin(typ) in (typing.Union, types.UnionType)
-
-
-def check_option(value: Any, typ: Any, label: str) -> Any:
-    """``value`` as an option of type ``typ``, or :class:`OptionError`.
-
-    The one place where option values are checked, for the CLI (strings, converted) and
-    the Python API (typed values, checked: ``True`` is not a float, ``10.7`` not an int,
-    an int is a float). Types other than bool/int/float/str/Path/Optional/tuple/list are
-    passed through.
-    """
-    def bad(what: str) -> OptionError:
-        return OptionError(f"option {label} must be {_type_name(typ)}, got {what}")
-
-    if _is_union(typ):
-        args = typing.get_args(typ)
-        if value is None or (isinstance(value, str) and value.lower() in ("none", "null", "")):
-            if type(None) in args:
-                return None
-            if value is None:
-                raise bad("None")
-        for a in (a for a in args if a is not type(None)):
-            try:
-                return check_option(value, a, label)
-            except OptionError:
-                continue
-        raise bad(repr(value))
-    origin = typing.get_origin(typ)
-    if typ is bool:
-        if isinstance(value, (bool, _np_bool())):
-            return bool(value)
-        if isinstance(value, str):
-            low = value.lower()
-            if low in ("1", "true", "yes", "on"):
-                return True
-            if low in ("0", "false", "no", "off"):
-                return False
-        raise bad(repr(value))
-    if typ is int:
-        if isinstance(value, str):
-            try:
-                return int(value)
-            except ValueError:
-                raise OptionError(f"option {label}: cannot read {value!r} as int") from None
-        if isinstance(value, bool) or not _is_integer(value):
-            raise bad(f"{value!r} ({type(value).__name__})")
-        return int(value)
-    if typ is float:
-        if isinstance(value, str):
-            try:
-                return float(value)
-            except ValueError:
-                raise OptionError(f"option {label}: cannot read {value!r} as float") from None
-        if isinstance(value, bool) or not (_is_integer(value) or _is_real(value)):
-            raise bad(f"{value!r} ({type(value).__name__})")
-        return float(value)
-    if typ is str:
-        if isinstance(value, str):
-            return value
-        if isinstance(value, os.PathLike):
-            return os.fspath(value)
-        raise bad(f"{value!r} ({type(value).__name__})")
-    if typ is Path:
-        if isinstance(value, (str, os.PathLike)):
-            return Path(value)
-        raise bad(f"{value!r} ({type(value).__name__})")
-    if origin in (tuple, list):
-        args = [a for a in typing.get_args(typ) if a is not Ellipsis]
-        inner = args[0] if args else str
-        items = [v for v in value.split(",") if v] if isinstance(value, str) else value
-        if not isinstance(items, (list, tuple)):
-            raise bad(f"{value!r} ({type(value).__name__})")
-        out = [check_option(v, inner, label) for v in items]
-        return tuple(out) if origin is tuple else out
-    return value
-
-
-def _np_bool():
-    import numpy as np
-
-    return np.bool_
-
-
-def _is_integer(v: Any) -> bool:
-    import numbers
-
-    return isinstance(v, numbers.Integral)
-
-
-def _is_real(v: Any) -> bool:
-    import numbers
-
-    return isinstance(v, numbers.Real)
-
-
-def option_infos(cls: type) -> list[OptionInfo]:
-    """The options of a component class: name, type, default, one line of help.
-
-    Help is the field's ``metadata["help"]`` (``dataclasses.field(default=...,
-    metadata={"help": "..."})``); missing help is an empty string.
-    """
-    opt_cls = getattr(cls, "Options", None)
-    if opt_cls is None or not dataclasses.is_dataclass(opt_cls):
-        return []
-    try:
-        hints = typing.get_type_hints(opt_cls)
-    except Exception:  # an annotation that does not resolve: show it as written
-        hints = {}
-    out = []
-    for f in dataclasses.fields(opt_cls):
-        if not f.init or f.name.startswith("_"):
-            continue
-        if f.default is not dataclasses.MISSING:
-            default = f.default
-        elif f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
-            default = f.default_factory()  # type: ignore[misc]
-        else:
-            default = None
-        typ = hints.get(f.name, f.type)
-        out.append(OptionInfo(f.name, _type_name(typ) if not isinstance(typ, str) else typ, default,
-                              str(f.metadata.get("help", "")) if f.metadata else ""))
-    return out
-
-
-def parse_options(cls: type, values: dict[str, Any], labels: Mapping[str, str] | None = None,
-                  kind: str = "") -> Any:
-    """Build ``cls.Options`` from ``values`` (strings from ``-o NAME=VALUE`` are converted,
-    typed values are checked with :func:`check_option`).
-
-    ``labels`` maps an option name to what the user typed (a flag such as ``--sims``) for
-    error messages; ``kind`` names the component's kind in them.
-    """
-    labels = labels or {}
-    who = f"{kind} {cls.name!r}".strip() if kind else repr(cls.name)
-
-    def said(k: str) -> str:
-        return labels.get(k, repr(k))
-
-    opt_cls = getattr(cls, "Options", None)
-    if opt_cls is None or not dataclasses.is_dataclass(opt_cls):
-        if values:
-            raise OptionError(f"{who} takes no options, got {', '.join(said(k) for k in values)}")
-        return None
-    hints = typing.get_type_hints(opt_cls)
-    fields = {f.name: f for f in dataclasses.fields(opt_cls) if f.init}
-    unknown = [k for k in values if k not in fields]
-    if unknown:
-        known = ", ".join(fields) or "(none)"
-        close = difflib.get_close_matches(unknown[0], list(fields), n=1)
-        hint = f" Did you mean {close[0]}?" if close else ""
-        what = said(unknown[0])
-        if unknown[0] in labels:
-            what = f"{what} (option {unknown[0]!r})"
-        raise OptionError(f"unknown option {what} for {who}; its options: {known}.{hint}")
-    kwargs = {k: check_option(v, hints.get(k, str), f"{cls.name}.{k}"
-                              + (f" ({labels[k]})" if k in labels else ""))
-              for k, v in values.items()}
-    try:
-        return opt_cls(**kwargs)
-    except (TypeError, ValueError) as exc:
-        raise OptionError(f"bad options for {who}: {exc}") from None
-
-
-def parse_option_pairs(pairs: list[str] | None) -> dict[str, str]:
-    """``["a=1", "b=x"]`` → ``{"a": "1", "b": "x"}`` (the CLI's repeatable ``-o``)."""
-    out: dict[str, str] = {}
-    for p in pairs or []:
-        if "=" not in p:
-            raise OptionError(f"option {p!r} must be NAME=VALUE")
-        k, v = p.split("=", 1)
-        out[k.strip()] = v.strip()
-    return out
 
 
 _REGISTRY: Registry | None = None

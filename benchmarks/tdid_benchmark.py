@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--against", default=None, help="an earlier run's output folder: compare its records too")
     args = ap.parse_args(argv)
 
-    from avskit.paths import cache_root
+    from avskit.runtime.paths import cache_root
 
     user_cache = cache_root()
     tmp = Path(tempfile.mkdtemp(prefix="avskit-tdid-bench-"))

@@ -25,7 +25,7 @@ TUNING_SCENES = "easy-14,medium-24,hard-34"
 
 def main(argv: list[str] | None = None) -> int:
     from avskit.evaluation import EvalConfig, run_eval
-    from avskit.metrics import summarise
+    from avskit.results.metrics import summarise
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", default=TUNING_SCENES)

@@ -209,8 +209,8 @@ def test_cache_reused_and_recomputed(tmp_path, monkeypatch):
     import avskit_scenes.avd as avd
 
     calls = []
-    orig = avd._build_map
-    monkeypatch.setattr(avd, "_build_map", lambda *a, **k: calls.append(1) or orig(*a, **k))
+    orig = avd.build_map
+    monkeypatch.setattr(avd, "build_map", lambda *a, **k: calls.append(1) or orig(*a, **k))
     s2 = load_scene_folder(sd, mount_height=MOUNT)
     assert calls == [] and np.array_equal(s1.L, s2.L) and np.array_equal(s1.grid.cells, s2.grid.cells)
     # other parameters → another key → recomputed

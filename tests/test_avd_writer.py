@@ -35,10 +35,10 @@ def tiny_layout() -> Layout:
 
 def layout_scene(size=(160, 90)) -> Scene:
     """A Scene built from :func:`tiny_layout` with the shared map rule (as the generator does)."""
-    from avskit.floor_map import FloorMapParams, candidate_locations, floor_map_from_depth
-    from avskit.pose_graph import distances_to
-    from avskit.projection import box_difficulty
-    from avskit.visibility import compute_visibility
+    from avskit.scene.floor_map import FloorMapParams, candidate_locations, floor_map_from_depth
+    from avskit.scene.pose_graph import distances_to
+    from avskit.scene.projection import box_difficulty
+    from avskit.scene.visibility import compute_visibility
     from avskit_scenes.render import render
 
     lay = tiny_layout()

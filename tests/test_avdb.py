@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from avskit.avdb import avdb_scene_from, read_avdb_scene, replay
+from avskit.formats.avdb import avdb_scene_from, read_avdb_scene, replay
 from avskit.cli import app
 
 runner = CliRunner()

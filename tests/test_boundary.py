@@ -197,7 +197,7 @@ def test_an_avskit_bug_exits_3_with_a_traceback(monkeypatch):
 
 def test_docking_and_termination_outputs_are_checked_too(tiny_scene):
     import avskit
-    from avskit.episode import run_episode
+    from avskit.run.episode import run_episode
     from avskit.interfaces import DockingStrategy, Exit, TerminationRule
 
     class StopAtOnce(TerminationRule):

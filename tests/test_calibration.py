@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from avskit.calibration import (calibrate, load_f1_table, match_frame, prf, sample_frames,
-                                write_calibration)
+from avskit.formats.calibration import load_f1_table, prf, write_calibration
+from avskit.run.calibrate import calibrate, match_frame, sample_frames
 from avskit.hookspecs import hookimpl
 from avskit.interfaces import Detection, Detector, SceneSource
 from avskit.registry import get_registry

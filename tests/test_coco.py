@@ -75,7 +75,7 @@ def test_ap_by_hand():
     """One image, two GT boxes; a false positive ranked above one true positive: AP50 = 0.5 on
     COCO's 101 recall points up to recall 0.5 → 0.5 · 51/101."""
     pytest.importorskip("pycocotools")
-    from avskit.coco import evaluate
+    from avskit.formats.coco import evaluate
 
     gt = {"images": [{"id": 1, "width": 100, "height": 100}], "categories": [{"id": 5, "name": "x"}],
           "annotations": [{"id": 1, "image_id": 1, "category_id": 5, "bbox": [10, 10, 20, 20], "area": 400, "iscrowd": 0},

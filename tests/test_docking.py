@@ -1,8 +1,8 @@
 import numpy as np
 
-from avskit.episode import EpisodeEnv
+from avskit.run.episode import EpisodeEnv
 from avskit.interfaces import Exit
-from avskit.pose_graph import shortest_actions
+from avskit.scene.pose_graph import shortest_actions
 from avskit.registry import get_registry
 from avskit_dockers.destination import destination_pose
 
@@ -53,7 +53,7 @@ def test_visual_docking_replans_on_a_new_detection(tiny_scene):
 
 def test_path_cache_follows_the_graph_content(tiny_scene):
     """Dijkstra results are kept per graph content: a changed graph is another graph."""
-    from avskit.pose_graph import adjacency, distances_from
+    from avskit.scene.pose_graph import adjacency, distances_from
 
     nxt = tiny_scene.next_pose
     goal = int(np.flatnonzero(distances_from(nxt, 0) > 2)[0])

@@ -3,7 +3,7 @@ import numpy as np
 
 from avskit import build_components, episode_seed, run_episode
 from avskit.interfaces import Detection, Detector
-from avskit.episode import EpisodeRecord
+from avskit.run.episode import EpisodeRecord
 
 
 def test_gt_episode_record(tiny_scene):

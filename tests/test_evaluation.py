@@ -32,7 +32,7 @@ METHOD_NEVER = "t_uniform+t_never+t_path+t_random"
 
 #: the command line in a subprocess (the main CLI, or this area's standalone app before it exists)
 CLI = [sys.executable, "-c", "try:\n from avskit.cli import app\nexcept ImportError:\n"
-       " from avskit.cli.eval import _standalone_app as f; app = f()\napp()"]
+       " from avskit.cli.eval import standalone_app as f; app = f()\napp()"]
 
 
 def make_scene(name: str = "t_easy_1", size: int = 5, n_targets: int = 3, starts: int = 3,
@@ -271,10 +271,10 @@ def sorted_lines(path: Path) -> list[str]:
 @pytest.fixture(autouse=True)
 def _plugin_registered():
     """Register the fakes for the test and remove them afterwards."""
-    from avskit.evaluation import _register_plugins
+    from avskit.evaluation import register_plugin_modules
     from avskit.registry import get_registry
 
-    _register_plugins([PLUGIN], [str(HERE)])
+    register_plugin_modules([PLUGIN], [str(HERE)])
     yield
     get_registry().remove_plugin(f"module:{PLUGIN}")
 
@@ -295,7 +295,7 @@ def test_scene_names_expand():
 
 
 def test_episode_list_protocol_and_sampling():
-    from avskit.episode import episode_seed
+    from avskit.run.episode import episode_seed
     from avskit.evaluation import episode_list
 
     scenes = {n: make_scene(n, **FAKE_SCENES[n]) for n in FAKE_SCENES}
@@ -459,8 +459,8 @@ def _cli():
         from avskit.cli import app
         return app
     except ImportError:  # pragma: no cover - before the main CLI exists
-        from avskit.cli.eval import _standalone_app
-        return _standalone_app()
+        from avskit.cli.eval import standalone_app
+        return standalone_app()
 
 
 def test_cli_eval_and_report(tmp_path):
@@ -513,7 +513,7 @@ def test_missing_ray_message(monkeypatch, tmp_path):
 
 
 def test_module_import_is_light():
-    code = ("import sys, avskit.cli.eval, avskit.evaluation, avskit.results, avskit.plots; "
+    code = ("import sys, avskit.cli.eval, avskit.evaluation, avskit.results.tables, avskit.results.plots; "
             "bad = [m for m in ('numba', 'torch', 'matplotlib', 'ray') if m in sys.modules]; print(bad)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
@@ -558,7 +558,7 @@ def test_workers_cap_numba_threads(numba_first):
     # workers' cores: limit_threads caps it whether numba is imported already or not
     code = ("import os\n"
             + ("import numba\n" if numba_first else "")
-            + "from avskit.threads import limit_threads\n"
+            + "from avskit.runtime.threads import limit_threads\n"
             "limit_threads(1)\n"
             "import numba\n"
             "print(numba.get_num_threads())\n")
@@ -572,7 +572,7 @@ def test_workers_keep_freed_memory(monkeypatch):
     """Eval workers tune glibc's malloc (avskit/threads.py); opt-out and non-glibc are no-ops."""
     import sys
 
-    from avskit.threads import keep_freed_memory
+    from avskit.runtime.threads import keep_freed_memory
 
     monkeypatch.setenv("AVSKIT_MALLOC", "default")
     assert keep_freed_memory() is False

@@ -5,7 +5,7 @@ import os
 
 import pytest
 
-from avskit.fileio import atomic_write
+from avskit.runtime.fileio import atomic_write
 
 
 def test_success_replaces_with_plain_open_permissions(tmp_path):

@@ -1,4 +1,4 @@
-"""The floor-map rule (avskit.floor_map) and depth back-projection (avskit.projection)."""
+"""The floor-map rule (avskit.scene.floor_map) and depth back-projection (avskit.scene.projection)."""
 from __future__ import annotations
 
 import math
@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from avskit.floor_map import (FloorMapParams, build_floor_map, candidate_locations, floor_map_from_depth,
+from avskit.scene.floor_map import (FloorMapParams, build_floor_map, candidate_locations, floor_map_from_depth,
                               points_from_depth)
-from avskit.projection import backproject, project
+from avskit.scene.projection import backproject, project
 from avskit.scene import AVD_CAMERA, Cell
 
 

@@ -128,7 +128,7 @@ def test_reward_terms_and_stop(tiny_scene):
     assert (r, term, trunc, info["success"]) == (-7, True, False, False)
     assert info["record"].exit_reason == "stop" and info["error_type"] in ("localisation", "docking")
     # a shortest path to the destination, then stop: found
-    from avskit.pose_graph import shortest_actions
+    from avskit.scene.pose_graph import shortest_actions
 
     env.reset(options={"target": 1, "start": start})
     path = shortest_actions(tiny_scene.next_pose, start, list(t.destinations))
@@ -217,7 +217,7 @@ def test_reset_and_the_actions_of_an_eval_record_reproduce_it(tmp_path):
 
 def test_progress_shaping_pays_the_decrease_of_the_distance_to_the_destinations(tiny_scene):
     from avskit.gym import AVSEnv
-    from avskit.pose_graph import shortest_actions
+    from avskit.scene.pose_graph import shortest_actions
 
     t = tiny_scene.targets[1]
     start = int(t.starts[0])

@@ -14,7 +14,7 @@ from avskit.cli import app  # noqa: E402
 
 POLICIES = '''
 import numpy as np
-from avskit.pose_graph import shortest_actions
+from avskit.scene.pose_graph import shortest_actions
 
 
 def walker(env):

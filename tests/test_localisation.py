@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from avskit.localisation import box_depth, localise, localise_in_frame
+from avskit.scene.localisation import box_depth, localise, localise_in_frame
 from avskit.scene import Camera, GridMap, Scene
 from avskit_detectors.testing import MemoryFrames, tiny_scene
 

@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from avskit.metrics import summarise
+from avskit.results.metrics import summarise
 
 
 def rec(success, path, shortest, err=None):

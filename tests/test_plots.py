@@ -8,7 +8,7 @@ try:
 except ImportError:  # tests as a package
     from tests.test_results import records
 
-from avskit.plots import ERRORS_FIG, SUCCESS_FIG, path_length_bins, plot_errors, plot_success_by_path_length, write_figures
+from avskit.results.plots import ERRORS_FIG, SUCCESS_FIG, path_length_bins, plot_errors, plot_success_by_path_length, write_figures
 
 
 def _png(path):

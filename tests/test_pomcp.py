@@ -320,7 +320,7 @@ def test_options_validate_and_parse():
 
 
 def test_importing_the_plugin_does_not_import_numba():
-    code = ("import sys, avskit_planners.plugin, avskit_planners.pomcp, avskit_planners.random_walk;"
+    code = ("import sys, avskit_planners.plugin, avskit_planners.pomcp, avskit_planners.random;"
             "sys.exit('numba' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 

@@ -246,7 +246,7 @@ def test_old_calibration_without_search_statistics(tiny_scene, tmp_path):
 
 
 def test_score_likelihood_ratio_scales_the_true_detection_term(tiny_scene, tmp_path):
-    from avskit.calibration import score_ratios
+    from avskit.formats.calibration import score_ratios
 
     bins = [{"min": 0.9, "max": 0.99, "tp": 9, "fp": 29}, {"min": 0.99, "max": 1.0, "tp": 29, "fp": 9}]
     ratios = score_ratios(bins)

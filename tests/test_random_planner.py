@@ -5,7 +5,7 @@ import numpy as np
 
 from avskit.interfaces import legal_actions
 from avskit.scene import Camera, GridMap, Scene
-from avskit_planners.random_walk import RandomPlanner
+from avskit_planners.random import RandomPlanner
 
 
 def make_scene() -> Scene:

@@ -34,13 +34,13 @@ def test_ray_actors_keep_to_their_scenes(tmp_path, monkeypatch):
     from avskit.evaluation import executors, run_eval
 
     loaded = []
-    close = executors._RayRun.close
+    close = executors.RayRun.close
 
     def inspect_then_close(self, ok):
         loaded.extend(ray.get([a.loaded_scenes.remote() for a in self.actors]))
         close(self, ok)
 
-    monkeypatch.setattr(executors._RayRun, "close", inspect_then_close)
+    monkeypatch.setattr(executors.RayRun, "close", inspect_then_close)
     cfg = fx.config(max_episodes=3)
     res = run_eval(cfg, tmp_path / "ray", workers=2, ray_address="local", progress=False)
     assert res.done == res.total and len(loaded) == 2

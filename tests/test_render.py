@@ -1,11 +1,11 @@
-"""The ray-casting renderer and the camera geometry it shares with avskit.projection."""
+"""The ray-casting renderer and the camera geometry it shares with avskit.scene.projection."""
 from __future__ import annotations
 
 
 import numpy as np
 import pytest
 
-from avskit.projection import backproject, box_difficulty, project, project_box
+from avskit.scene.projection import backproject, box_difficulty, project, project_box
 from avskit.scene import AVD_CAMERA
 from avskit_scenes.layout import FURNITURE, OBJECT, WALL, Box3D, Layout, layout_from_dict, layout_to_dict
 from avskit_scenes.render import render, render_depth_strided, visible_pixels

@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from avskit.results import build_table, error_breakdown, format_csv, format_markdown, write_summary
+from avskit.results.tables import build_table, error_breakdown, format_csv, format_markdown, write_summary
 
 
 def rec(scene, method, success, path, shortest, error=None, target=1, start=0):

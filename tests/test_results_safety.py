@@ -420,7 +420,7 @@ def test_run_json_is_finalised_on_a_full_disk(tmp_path, monkeypatch):
     from avskit.evaluation import run as run_module
     from avskit.evaluation import run_eval
 
-    real = run_module._write_json_atomic
+    real = run_module.write_json_atomic
     calls = []
 
     def full_after_first(path, obj):
@@ -429,7 +429,7 @@ def test_run_json_is_finalised_on_a_full_disk(tmp_path, monkeypatch):
             raise OSError(errno.ENOSPC, "No space left on device")
         real(path, obj)
 
-    monkeypatch.setattr(run_module, "_write_json_atomic", full_after_first)
+    monkeypatch.setattr(run_module, "write_json_atomic", full_after_first)
     out = tmp_path / "o"
     r = run_eval(fx.config(max_episodes=1), out, workers=1, progress=False)
     run = json.loads((out / "run.json").read_text())["runs"][-1]

@@ -58,8 +58,8 @@ def test_generate_write_load(tmp_path, difficulty):
 
 def test_generator_map_parameters_survive(tmp_path):
     """Non-default floor-map / visibility parameters travel in avskit_scene.json."""
-    from avskit.floor_map import FloorMapParams
-    from avskit.visibility import VisibilityParams
+    from avskit.scene.floor_map import FloorMapParams
+    from avskit.scene.visibility import VisibilityParams
 
     kw = dict(SMALL, floor_map=FloorMapParams(candidate_dilation=0.2), visibility=VisibilityParams(max_range=2.5))
     scene = generate_scene("rt_params", "easy", 8, params_for("easy", **kw))

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from avskit.calibration import calibrate
+from avskit.run.calibrate import calibrate
 from avskit.errors import OptionError
 from avskit.interfaces import SCORE_THRESHOLD
 from avskit.registry import get_registry

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from avskit.errors import SceneError
-from avskit.projection import box_difficulty
+from avskit.scene.projection import box_difficulty
 from avskit_scenes import synthetic
 from avskit_scenes.generator import generate_layout, generate_scene, params_for
 from avskit_scenes.layout import layout_to_dict
@@ -84,7 +84,7 @@ def test_pose_graph(easy):
     # the whole pose graph is one strongly connected component
     from scipy.sparse.csgraph import connected_components
 
-    from avskit.pose_graph import adjacency
+    from avskit.scene.pose_graph import adjacency
 
     assert connected_components(adjacency(nxt), directed=True, connection="strong")[0] == 1
 

@@ -29,7 +29,7 @@ def test_forward_shapes():
     m = TDID(TINY)
     img, views = _inputs()
     cls, box = m(img, views)
-    hf, wf = m._feat_shape
+    hf, wf = m.feature_shape
     assert (hf, wf) == (48 // 8, 64 // 8)
     assert cls.shape == (2, hf * wf * 9, 2) and box.shape == (2, hf * wf * 9, 4)
     assert m.anchors(hf, wf).shape == (hf * wf * 9, 4)
@@ -138,7 +138,7 @@ def test_training_step_decreases_loss():
     for _ in range(15):
         cls, box = m(img, views)
         if anchors is None:
-            anchors = m.anchors(*m._feat_shape)
+            anchors = m.anchors(*m.feature_shape)
             targets = [rpn_targets(anchors, g, generator=torch.Generator().manual_seed(1)) for g in gts]
         loss = torch.stack([rpn_loss(cls[i], box[i], *targets[i]) for i in range(2)]).mean()
         opt.zero_grad()
@@ -302,7 +302,7 @@ def test_checkpoints_carry_no_denormal_weights(tmp_path):
 @pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="shipped checkpoint not built")
 def test_shipped_checkpoint_finds_targets_in_a_held_out_scene():
     # syn_easy_1 is a benchmark scene: never seen in training or calibration
-    from avskit.calibration import iou_matrix
+    from avskit.run.calibrate import iou_matrix
     from avskit_scenes.synthetic import generate
 
     s = generate("syn_easy_1")
@@ -380,12 +380,12 @@ def test_detectors_of_one_checkpoint_share_network_and_features(tmp_path):
 
 def test_normalise_table_is_the_arithmetic():
     """The input normalisation is a table lookup of (x/255 − mean)/std: the same floats."""
-    from avskit_detectors.tdid.core import _normalise_arithmetic, normalise
+    from avskit_detectors.tdid.core import normalise_arithmetic, normalise
 
     rng = np.random.default_rng(0)
     every = np.stack([np.arange(256, dtype=np.uint8).reshape(16, 16)] * 3, axis=2)  # every value, every channel
     for img in (every, rng.integers(0, 256, (90, 160, 3), dtype=np.uint8), every[::3, ::2]):
-        want, got = _normalise_arithmetic(img), normalise(img)
+        want, got = normalise_arithmetic(img), normalise(img)
         assert got.dtype == want.dtype and got.shape == want.shape and got.is_contiguous()
         assert torch.equal(got, want)
 
@@ -421,7 +421,7 @@ def test_detection_cache_rows_are_remembered_in_the_process(tmp_path):
 @pytest.mark.parametrize("name, grid", [("tdid_stage6.pt", 1), ("tdid_grid2.pt", 2)])
 def test_candidate_checkpoints_and_their_calibrations_load(name, grid):
     """The candidate checkpoints shipped beside the default (weights/README.md) are usable as documented."""
-    from avskit.calibration import load_calibration
+    from avskit.formats.calibration import load_calibration
 
     path = DEFAULT_CHECKPOINT.parent / name
     model, meta = load_checkpoint(path)

@@ -1,4 +1,4 @@
-"""f_L (avskit.visibility) on hand-drawn maps: walls, FOV and range boundaries, speed."""
+"""f_L (avskit.scene.visibility) on hand-drawn maps: walls, FOV and range boundaries, speed."""
 from __future__ import annotations
 
 import math
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from avskit.scene import AVD_CAMERA, Cell, GridMap
-from avskit.visibility import VisibilityParams, compute_visibility, line_of_sight, visibility
+from avskit.scene.visibility import VisibilityParams, compute_visibility, line_of_sight, visibility
 
 E, O, C = Cell.EMPTY, Cell.OCCLUSION, Cell.CANDIDATE
 

@@ -15,7 +15,7 @@ def test_viz_frames_and_gif(tmp_path):
     import imageio.v3 as iio
 
     from avskit.api import build_components
-    from avskit.viz import visualise_episode
+    from avskit.results.viz import visualise_episode
 
     scene = fx.make_scene("t_hard_1", **fx.FAKE_SCENES["t_hard_1"])
     target = scene.targets[1]

@@ -18,7 +18,8 @@ import traceback
 import typer
 from typer.core import TyperGroup
 
-from ..errors import AvskitError, ComponentError, ExitCode
+from avskit.cli.common import os_error_line
+from avskit.errors import AvskitError, ComponentError, ExitCode
 
 
 def _is_cli_exception(exc: BaseException) -> bool:
@@ -45,13 +46,23 @@ class AvskitGroup(TyperGroup):
             devnull = os.open(os.devnull, os.O_WRONLY)
             os.dup2(devnull, sys.stdout.fileno())
             ctx.exit(141)
+        except OSError as exc:  # a full disk, an unwritable folder: one line; anything else is a bug
+            line = os_error_line(exc)
+            if line is None:
+                _internal_error(exc)
+                ctx.exit(int(ExitCode.INTERNAL))
+            typer.echo(f"error: {line}", err=True)
+            ctx.exit(int(ExitCode.USAGE))
         except Exception as exc:
             if _is_cli_exception(exc):
                 raise
-            traceback.print_exc()
-            typer.echo(f"avskit bug: {type(exc).__name__}: {exc} (please report it with the traceback above)",
-                       err=True)
+            _internal_error(exc)
             ctx.exit(int(ExitCode.INTERNAL))
+
+
+def _internal_error(exc: BaseException) -> None:
+    traceback.print_exc()
+    typer.echo(f"avskit bug: {type(exc).__name__}: {exc} (please report it with the traceback above)", err=True)
 
 
 app = typer.Typer(cls=AvskitGroup, no_args_is_help=True, add_completion=False,
@@ -76,33 +87,19 @@ def command_group(name: str, help: str = "") -> typer.Typer:
     return group
 
 
-from . import search as _search  # noqa: E402
+from avskit.cli import detectors, eval, plugins, report, scenes, score, search, viz  # noqa: E402
 
-_search.register(app)
-
-from .scenes import app as _scenes_app  # noqa: E402
-
-_GROUPS["scenes"] = _scenes_app
-app.add_typer(_scenes_app, name="scenes", help="List, generate and draw scenes.")
-
-from .detectors import app as _detectors_app  # noqa: E402
-
-_GROUPS["detectors"] = _detectors_app
-app.add_typer(_detectors_app, name="detectors", help="Train and calibrate detectors.")
-
-from . import eval as _eval  # noqa: E402
-
-_eval.register(app)
-
-from . import score as _score  # noqa: E402
-
-_score.register(app)
+for _module in (search, eval, report, viz, score, plugins):
+    _module.register(app)
+for _name, _module in (("scenes", scenes), ("detectors", detectors)):
+    _GROUPS[_name] = _module.app
+    app.add_typer(_module.app, name=_name, help=_module.app.info.help)
 
 
 def _plugin_commands() -> None:
     """Commands from plugins (``register_commands``); a failing plugin is listed by
     ``avskit plugins`` and does not stop the CLI."""
-    from ..registry import get_registry
+    from avskit.registry import get_registry
 
     try:
         get_registry().register_commands(app)
@@ -115,8 +112,8 @@ _plugin_commands()
 
 def main() -> None:
     """Console-script entry point (this process is ours: its allocator keeps freed memory,
-    as eval workers' do, avskit/threads.py)."""
-    from ..threads import keep_freed_memory
+    as eval workers' do, :mod:`avskit.runtime.threads`)."""
+    from avskit.runtime.threads import keep_freed_memory
 
     keep_freed_memory()
     app()

@@ -14,33 +14,11 @@ from typing import List, Optional
 
 import typer
 
-from ..errors import AvskitError
+from avskit.cli.common import load_scenes, scene_names, stderr_console
+from avskit.errors import AvskitError
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_show_locals=False,
                   rich_markup_mode=None, help="Train and calibrate detectors.")
-
-
-def _scene_names(scenes: List[str]) -> list[str]:
-    names = [s.strip() for item in scenes for s in item.split(",") if s.strip()]
-    if not names:
-        raise AvskitError("no scene given: use --scenes NAME[,NAME...] (repeatable)")
-    return names
-
-
-def _load_scenes(names: list[str], dataset_root: Optional[str]):
-    from ..api import load_scene
-
-    return [load_scene(n, dataset_root) for n in names]
-
-
-def _console():
-    from rich.console import Console
-
-    return Console(stderr=True)
-
-
-# for plugins that add detector commands (avskit_detectors.cli: ``detectors train``)
-scene_names, load_scenes, stderr_console = _scene_names, _load_scenes, _console
 
 
 @app.command()
@@ -61,23 +39,24 @@ def calibrate(
 ) -> None:
     """Run a detector over scenes' frames, match its boxes to GT (IoU ≥ 0.5, score ≥ 0.9) per
     target class and write TP/FP/FN, precision, recall and F1 per class."""
-    from ..calibration import calibrate as run_calibration, write_calibration
-    from ..registry import get_registry, parse_option_pairs
+    from avskit.formats.calibration import write_calibration
+    from avskit.run.calibrate import calibrate as run_calibration
+    from avskit.registry import get_registry, parse_option_pairs
 
-    from ..fileio import check_output
+    from avskit.runtime.fileio import check_output
 
     check_output(out)  # before hours of frames
     det = get_registry().create("detector", detector, parse_option_pairs(option))
     if coco is not None:  # fail before the detector runs, not after
-        from ..coco import DetectionRecorder, require_pycocotools
+        from avskit.formats.coco import DetectionRecorder, require_pycocotools
 
         require_pycocotools()
         _check_dir(coco)
         det = DetectionRecorder(det)
-    names = _scene_names(scenes)
-    console = _console()
+    names = scene_names(scenes, dataset_root)
+    console = stderr_console()
     console.print(f"loading {len(names)} scene(s) …")
-    loaded = _load_scenes(names, dataset_root)
+    loaded = load_scenes(names, dataset_root)
     total = sum((min(max_frames, s.n) if max_frames else s.n) * len(s.targets) for s in loaded)
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -94,7 +73,7 @@ def calibrate(
     print_table(data, console)
     console.print(f"wrote {path}")
     if coco is not None:
-        from ..coco import write_coco
+        from avskit.formats.coco import write_coco
 
         ev = write_coco(coco, det.queries)
         console.print(f"COCO AP {ev['AP']:.3f}, AP50 {ev['AP50']:.3f} (IoU 0.50:0.95 / 0.50, every score; "

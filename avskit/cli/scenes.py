@@ -20,7 +20,7 @@ app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_
 
 def source(name: str, options: dict | None = None):
     """A scene source from the registry."""
-    from ..registry import get_registry
+    from avskit.registry import get_registry
 
     return get_registry().create("scene_source", name, options or {})
 

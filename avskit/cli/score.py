@@ -1,5 +1,5 @@
 """``avskit score PATHS.json``: score an AVDB submission (any system's) with the benchmark
-scorer's rules, and avskit's SPL (:mod:`avskit.avdb`)."""
+scorer's rules, and avskit's SPL (:mod:`avskit.formats.avdb`)."""
 from __future__ import annotations
 
 import json
@@ -10,11 +10,7 @@ from typing import Optional
 
 import typer
 
-
-def _fmt(v: float, se: float = math.nan, digits: int = 3) -> str:
-    if math.isnan(v):
-        return "–"
-    return f"{v:.{digits}f}" if math.isnan(se) else f"{v:.{digits}f} ± {se:.{digits}f}"
+from avskit.results.metrics import format_mean_se
 
 
 def register(app: typer.Typer) -> None:
@@ -38,7 +34,9 @@ def register(app: typer.Typer) -> None:
         mean shortest/length over successes (nearest and closest destination) and avskit's
         SPL; per scene, the mean over scenes and pooled (the official scorer's figures).
         """
-        from ..avdb import load_scenes_for_scoring, load_submission, score_submission, score_table
+        from avskit.evaluation.submissions import load_scenes_for_scoring
+        from avskit.formats.avdb import load_submission
+        from avskit.results.score import score_submission, score_table
 
         sub = load_submission(paths)
         names = [s.strip() for s in scenes.split(",") if s.strip()] if scenes else list(sub)
@@ -63,8 +61,8 @@ def register(app: typer.Typer) -> None:
         for col in ("scene", "N", "SR", "APL", "SPL (avskit)", "L/len nearest", "L/len closest"):
             t.add_column(col, justify="left" if col == "scene" else "right")
         for r in rows:
-            t.add_row(r["scene"], str(r["n"]), _fmt(r["sr"], r["sr_se"]), _fmt(r["apl"], r["apl_se"], 2),
-                      _fmt(r["spl"], r["spl_se"]), _fmt(r["avdb_nearest"]), _fmt(r["avdb_closest"]),
+            t.add_row(r["scene"], str(r["n"]), format_mean_se(r["sr"], r["sr_se"], 3), format_mean_se(r["apl"], r["apl_se"], 2),
+                      format_mean_se(r["spl"], r["spl_se"], 3), format_mean_se(r["avdb_nearest"], digits=3), format_mean_se(r["avdb_closest"], digits=3),
                       end_section=r["scene"] == "Average")
         Console(width=120).print(t)
         p = rows[-1]

@@ -1,4 +1,4 @@
-"""``avskit search`` (run episodes) and ``avskit plugins`` (list components)."""
+"""``avskit search``: run episodes of one method on one scene and print SR / APL / SPL."""
 from __future__ import annotations
 
 import json
@@ -7,30 +7,13 @@ from typing import List, Optional
 
 import typer
 
-from ..errors import AvskitError, ComponentError
+from avskit.cli.common import OPT_HELP, component_options
+from avskit.errors import AvskitError, ComponentError
 
 
 def register(app: typer.Typer) -> None:
+    """Add ``search`` to the main app."""
     app.command("search")(search)
-    app.command("plugins")(plugins)
-
-
-def _component_options(planner_opt, belief_opt, termination_opt, docking_opt, detector_opt,
-                       sims, calibration) -> tuple[dict, dict]:
-    """Options per slot, and per slot {option: the flag the user typed} for error messages."""
-    from ..registry import parse_option_pairs
-
-    given = {"planner": planner_opt, "belief": belief_opt, "termination": termination_opt,
-             "docking": docking_opt, "detector": detector_opt}
-    opts = {slot: parse_option_pairs(pairs) for slot, pairs in given.items()}
-    labels = {slot: {k: f"--{slot}-opt {k}" for k in o} for slot, o in opts.items()}
-    if sims is not None:
-        opts["planner"]["n_sims"] = str(sims)
-        labels["planner"]["n_sims"] = "--sims"
-    if calibration is not None:
-        opts["termination"]["calibration"] = str(calibration)
-        labels["termination"]["calibration"] = "--calibration"
-    return opts, labels
 
 
 def _episode_list(scene, target: Optional[str], start: Optional[str], episodes: int, seed: int):
@@ -98,18 +81,24 @@ def search(
     termination_opt: List[str] = typer.Option([], "--termination-opt", help="Termination option NAME=VALUE."),
     docking_opt: List[str] = typer.Option([], "--docking-opt", help="Docking option NAME=VALUE."),
     detector_opt: List[str] = typer.Option([], "--detector-opt", help="Detector option NAME=VALUE (e.g. checkpoint=ckpt.pt)."),
+    opt: List[str] = typer.Option([], "--opt", "-o", help=OPT_HELP),
 ) -> None:
     """Run episodes of one method on one scene and print SR / APL / SPL."""
     from rich.console import Console
 
-    from ..api import build_components, load_scene
-    from ..episode import episode_seed, run_episode
-    from ..metrics import summarise
-    from .progress import episode_progress
+    from avskit.api import build_components, load_scene
+    from avskit.run.episode import episode_seed, run_episode
+    from avskit.results.metrics import summarise
+    from avskit.cli.progress import episode_progress
 
-    opts, labels = _component_options(planner_opt, belief_opt, termination_opt, docking_opt, detector_opt,
-                                      sims, calibration)
-    from ..evaluation.plan import check_input_files
+    flags = {}
+    if sims is not None:
+        flags["--sims"] = ("planner", "n_sims", sims)
+    if calibration is not None:
+        flags["--calibration"] = ("termination", "calibration", calibration)
+    opts, labels = component_options(opt, {"planner": planner_opt, "belief": belief_opt, "termination": termination_opt,
+                                           "docking": docking_opt, "detector": detector_opt}, flags)
+    from avskit.evaluation.plan import check_input_files
 
     check_input_files(opts)  # a bad calibration file: one line now, not inside the first episode
     spec, comps = build_components(method, detector=detector, belief=belief, termination=termination,
@@ -143,8 +132,8 @@ def provenance(spec, detector: str, comps) -> dict:
     """Which components, options and distributions (with versions) produce the records."""
     import platform
 
-    from .. import __version__
-    from ..registry import get_registry
+    from avskit import __version__
+    from avskit.registry import get_registry
 
     reg = get_registry()
     out = {"avskit": __version__, "python": platform.python_version(), "method": spec.label,
@@ -159,10 +148,7 @@ def provenance(spec, detector: str, comps) -> dict:
 def _print_summary(label, scene_name, detector, s, console, partial: bool = False) -> None:
     from rich.table import Table
 
-    def fmt(m, se, digits=2):
-        if m != m:  # NaN
-            return "–"
-        return f"{m:.{digits}f}" + (f" ± {se:.{digits}f}" if se == se else "")
+    from avskit.results.metrics import format_mean_se as fmt
 
     done = f"{s.n} episodes" + (" finished before the error" if partial else "")
     table = Table(title=f"{label} on {scene_name} (detector {detector}, {done})")
@@ -172,121 +158,3 @@ def _print_summary(label, scene_name, detector, s, console, partial: bool = Fals
     table.add_row(fmt(s.sr, s.sr_se), fmt(s.apl, s.apl_se, 1), fmt(s.spl, s.spl_se),
                   f"{e['localisation']}/{e['docking']}/{e['other']}")
     console.print(table)
-
-
-def plugins(
-    name: Optional[str] = typer.Argument(None, help="Only the components with this name (and their options)."),
-    json_out: bool = typer.Option(False, "--json", help="Machine-readable list."),
-) -> None:
-    """List every component by kind (the plugin and distribution that provide it, its status
-    and its options with type, default and help), then every discovered plugin entry point
-    with what it registered or why it registered nothing."""
-    from rich.console import Console
-    from rich.table import Table
-
-    from ..registry import KIND_LABELS, get_registry, option_infos
-
-    reg = get_registry()
-    rows = []
-    for kind in KIND_LABELS:
-        for e in reg.all_entries(kind):
-            if name is not None and name not in (e.name, reg.qualified_name(e)):
-                continue
-            others = [o for o in reg.by_name[kind][e.name] if o is not e]
-            status = "ok"
-            missing = _missing_modules(e.cls)
-            if missing:
-                status = f"needs {', '.join(missing)}: {getattr(e.cls, 'install_hint', '') or 'not installed'}"
-            if others:
-                status = (f"ambiguous: {e.name!r} is also registered by "
-                          f"{', '.join(f'{o.plugin} ({o.distribution})' for o in others)}; "
-                          f"select this one as {reg.qualified_name(e)}")
-            rows.append({"kind": KIND_LABELS[kind], "name": e.name, "qualified": reg.qualified_name(e),
-                         "plugin": e.plugin, "distribution": e.distribution, "version": e.version,
-                         "status": status, "summary": getattr(e.cls, "summary", ""),
-                         "options": [{"name": o.name, "type": o.type, "default": _jsonable(o.default),
-                                      "help": o.help} for o in option_infos(e.cls)]})
-    for f in reg.failures:
-        if name is not None and f.name != name:
-            continue
-        rows.append({"kind": KIND_LABELS.get(f.kind, "?") if f.kind else "?", "name": f.name or "-",
-                     "plugin": f.plugin, "distribution": f.distribution, "version": "",
-                     "status": f"failed: {f.error}", "summary": "", "options": []})
-    for p in (reg.plugins.values() if name is None else ()):
-        status = {"loaded": "ok", "empty": "registered nothing", "blocked": "blocked",
-                  "not selected": "not loaded", "failed": "failed"}.get(p.status, p.status)
-        if p.note:
-            status = f"{status}: {p.note.strip()}"
-        what = ", ".join(p.components) or "no components"
-        if "register_commands" in p.hooks:
-            what += "; CLI commands"
-        rows.append({"kind": "plugin", "name": p.plugin, "plugin": p.plugin, "distribution": p.distribution,
-                     "version": p.version, "status": status, "entry_point": f"{p.entry_point} = {p.target}",
-                     "summary": f"registers {what}" if p.status == "loaded" else "", "options": []})
-    if json_out:
-        typer.echo(json.dumps(rows, indent=2))
-        return
-    console = Console()
-
-    def styled(status: str) -> str:
-        if status == "ok":
-            return "[green]ok[/green]"
-        colour = "yellow" if status.startswith(("ambiguous", "blocked", "not loaded", "registered nothing",
-                                                "needs")) else "red"
-        return f"[{colour}]{_escape(status)}[/{colour}]"
-
-    table = Table(title="avskit components")
-    for col in ("kind", "name", "provided by", "version", "status", "summary"):
-        table.add_column(col, overflow="fold")
-    for r in rows:
-        if r["kind"] != "plugin":
-            table.add_row(r["kind"], r["name"], f"{r['plugin']} ({r['distribution']})", r["version"],
-                          styled(r["status"]), _escape(r["summary"]))
-    console.print(table)
-    opts = Table(title="component options (--<slot>-opt NAME=VALUE; avskit eval -o SLOT.NAME=VALUE)")
-    for col in ("kind", "component", "option", "type", "default", "help"):
-        opts.add_column(col, overflow="fold")
-    for r in rows:
-        for o in r["options"]:
-            opts.add_row(r["kind"], r.get("qualified", r["name"]) if r["status"] != "ok" else r["name"],
-                         o["name"], _escape(o["type"]), _escape(repr(o["default"])), _escape(o["help"]))
-    if opts.rows:
-        console.print(opts)
-    plug = Table(title="plugins (entry points in the 'avskit' group, and in-process ones)")
-    for col in ("plugin", "entry point", "distribution", "version", "status", "registers"):
-        plug.add_column(col, overflow="fold")
-    for r in rows:
-        if r["kind"] == "plugin":
-            plug.add_row(r["name"], r["entry_point"], r["distribution"], r["version"], styled(r["status"]),
-                         r["summary"])
-    if plug.rows:
-        console.print(plug)
-
-
-def _missing_modules(cls) -> list[str]:
-    """The modules in ``cls.requires`` that cannot be imported here (checked without importing)."""
-    import importlib.util
-
-    out = []
-    for mod in getattr(cls, "requires", ()) or ():
-        try:
-            found = importlib.util.find_spec(mod) is not None
-        except (ImportError, ValueError):
-            found = False
-        if not found:
-            out.append(mod)
-    return out
-
-
-def _escape(text: str) -> str:
-    from rich.markup import escape
-
-    return escape(str(text))
-
-
-def _jsonable(v):
-    if v is None or isinstance(v, (str, int, float, bool)):
-        return v
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    return str(v)

@@ -1,7 +1,7 @@
 """Benchmark evaluation: the AVDB episode list, executors and resumable JSONL output.
 
 An evaluation is a list of independent episodes (method × scene × target × start pose,
-the AVDB protocol). Each episode's seed is :func:`avskit.episode.episode_seed` of
+the AVDB protocol). Each episode's seed is :func:`avskit.run.episode.episode_seed` of
 (global seed, scene, target, start), so a result does not depend on which worker ran it,
 in which order, or on which backend:
 
@@ -21,35 +21,36 @@ Output directory::
     episodes.jsonl   one line per finished episode (EpisodeRecord.to_json(); no timing)
     run.json         effective configuration (components, options, scenes, seeds,
                      versions, command line) and per-invocation wall time / episodes/s
-    summary.md/.csv  tables (avskit.results); figures with ``plots`` (avskit.plots)
+    summary.md/.csv  tables (avskit.results.tables); figures with ``plots`` (avskit.results.plots)
 
 The package, one job per module:
 
 * :mod:`.config`: :class:`EvalConfig` and the run fingerprint stored in run.json;
 * :mod:`.plan`: scene groups, plugin modules, method recipes, the episode list;
-* :mod:`.store`: ``episodes.jsonl`` / ``run.json`` reading, repair and writing;
+* :mod:`.submissions`: the AVDB submission files of a results folder;
 * :mod:`.executors`: the workers, the local process pool and Ray;
 * :mod:`.progress`: the progress bar;
 * :mod:`.signals`: Ctrl-C held back while results are finalised, kept from starting workers;
 * :mod:`.policies`: policies written against :mod:`avskit.gym` as rows (``--policy``);
 * :mod:`.run`: :func:`run_eval`, which ties them together.
 
-Everything is re-exported here: ``from avskit.evaluation import run_eval`` etc.
+The results folder's files (``episodes.jsonl``, ``run.json``) are read and written by
+:mod:`avskit.formats.records`. The public names are re-exported here:
+``from avskit.evaluation import run_eval`` etc.
 """
 from __future__ import annotations
 
-from .config import EvalConfig, _fingerprint_conflicts, _providers, _versions, config_id, config_ids
-from .executors import (THREAD_ENV, EpisodeFailed, WorkerCrashed, _init_pool_worker, _init_ray_worker,
-                        _PoolRun, _RayRun, _results_inprocess, _run_task, _scene_blobs, _Worker)
-from .plan import (BENCHMARK_SCENES, DIFFICULTIES, MethodPlan, Task, _accepts, _difficulty_from_name,
-                   _plugin_paths, _register_plugins, _synthetic_benchmark, episode_list, plan_methods,
-                   resolve_scene_names)
-from .progress import _progress
-from .run import EvalInterrupted, EvalResult, run_eval
-from .signals import interrupts_deferred
-from .store import (EPISODES_FILE, OUTPUT_FILES, RUN_FILE, EpisodesFile, JsonlWriter, ResultsError, _json_default,
-                    _write_json_atomic, check_record, check_writable, load_run_info, prepare_output, read_episodes, read_jsonl,
-                    record_key, record_line, repair_episodes, writer_lock)
+from avskit.evaluation.config import EvalConfig, config_id, config_ids
+from avskit.evaluation.executors import EpisodeFailed, WorkerCrashed
+from avskit.runtime.threads import THREAD_ENV
+from avskit.evaluation.plan import MethodPlan, Task, episode_list, plan_methods
+from avskit.evaluation.run import EvalInterrupted, EvalResult, run_eval
+from avskit.evaluation.signals import interrupts_deferred
+from avskit.api import resolve_scene_names
+from avskit.formats.records import (EPISODES_FILE, OUTPUT_FILES, RUN_FILE, EpisodesFile, JsonlWriter, ResultsError,
+                                    check_record, check_writable, load_run_info, prepare_output, read_episodes,
+                                    read_jsonl, record_key, record_line, repair_episodes, writer_lock)
+from avskit.scene.names import BENCHMARK_SCENES, DIFFICULTIES
 
 __all__ = [
     "BENCHMARK_SCENES", "DIFFICULTIES", "EPISODES_FILE", "OUTPUT_FILES", "RUN_FILE", "THREAD_ENV",

@@ -6,14 +6,16 @@ one stored in run.json so that two configurations are never mixed in one results
 """
 from __future__ import annotations
 
+from avskit.interfaces import SLOTS
+
 import platform
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
-from ..episode import MAX_MOVES
+from avskit.run.episode import MAX_MOVES
 
 if TYPE_CHECKING:
-    from .plan import MethodPlan
+    from avskit.evaluation.plan import MethodPlan
 
 @dataclass
 class EvalConfig:
@@ -37,11 +39,11 @@ class EvalConfig:
     policies: tuple[str, ...] = ()
 
 
-def _versions() -> dict:
+def package_versions() -> dict:
     import importlib.metadata as md
 
     try:
-        from .. import __version__
+        from avskit import __version__
     except ImportError:  # a broken editable install (namespace package)
         __version__ = md.version("avskit")
     out = {"avskit": __version__, "python": platform.python_version(), "platform": platform.platform()}
@@ -53,8 +55,8 @@ def _versions() -> dict:
     return out
 
 
-def _providers(plans: list[MethodPlan]) -> dict:
-    from ..registry import get_registry
+def component_providers(plans: list[MethodPlan]) -> dict:
+    from avskit.registry import get_registry
 
     reg = get_registry()
     out = {}
@@ -62,15 +64,14 @@ def _providers(plans: list[MethodPlan]) -> dict:
         if not hasattr(p, "spec"):  # a policy row (avskit.evaluation.policies)
             out.update(p.providers())
             continue
-        for kind, name in (("planner", p.spec.planner), ("belief", p.spec.belief),
-                           ("termination", p.spec.termination), ("docking", p.spec.docking),
-                           ("detector", p.detector)):
+        for kind in SLOTS:
+            name = p.detector if kind == "detector" else getattr(p.spec, kind)
             e = reg.get(kind, name)
             out[f"{kind}:{name}"] = {"plugin": e.plugin, "distribution": e.distribution, "version": e.version}
     return out
 
 
-def _fingerprint_conflicts(old: dict, new: dict) -> list[str]:
+def fingerprint_conflicts(old: dict, new: dict) -> list[str]:
     """Differences that make resuming into ``old`` mix configurations."""
     probs = []
     for k in RECORD_DEFINING:
@@ -92,17 +93,17 @@ def config_id(fingerprint: dict, method: str) -> str:
     :data:`RECORD_DEFINING` and that method's built components (options included).
 
     Every record carries it (``config_id``), so a record from another configuration is
-    recognised without run.json; it covers exactly what :func:`_fingerprint_conflicts`
+    recognised without run.json; it covers exactly what :func:`fingerprint_conflicts`
     compares.
     """
     import hashlib
     import json
 
-    from .store import _json_default
+    from avskit.runtime.fileio import json_default
 
     part = {k: fingerprint.get(k) for k in RECORD_DEFINING}
     part["components"] = (fingerprint.get("methods", {}).get(method) or {}).get("components")
-    text = json.dumps(part, sort_keys=True, separators=(",", ":"), default=_json_default)
+    text = json.dumps(part, sort_keys=True, separators=(",", ":"), default=json_default)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

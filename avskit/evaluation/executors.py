@@ -14,11 +14,11 @@ import traceback
 from collections import deque
 from typing import Any, Iterator
 
-from ..errors import AvskitError, MissingExtraError
-from ..threads import THREAD_ENV, keep_freed_memory, limit_threads  # noqa: F401  (THREAD_ENV: re-exported by avskit.evaluation)
-from .plan import MethodPlan, Task, _register_plugins
-from .signals import sigint_blocked
-from .store import record_line
+from avskit.errors import AvskitError, MissingExtraError
+from avskit.runtime.threads import keep_freed_memory, limit_threads
+from avskit.evaluation.plan import MethodPlan, Task, register_plugin_modules
+from avskit.evaluation.signals import sigint_blocked
+from avskit.formats.records import record_line
 
 class EpisodeFailed(RuntimeError):
     """An episode raised inside a component (a bug, not a user error: exit code 3).
@@ -41,7 +41,7 @@ class _Worker:
     """Per-process state: scenes (unpickled on first use) and components per method."""
 
     def __init__(self, payload: dict, scene_blobs: dict[str, bytes | None]) -> None:
-        _register_plugins(payload["plugins"], payload["plugin_paths"])
+        register_plugin_modules(payload["plugins"], payload["plugin_paths"])
         self.plans: dict[str, MethodPlan] = {p.label: p for p in payload["plans"]}
         self.max_moves = payload["max_moves"]
         self.dataset_root = payload["dataset_root"]
@@ -56,14 +56,14 @@ class _Worker:
             if blob is not None:
                 s = pickle.loads(blob)
             else:
-                from ..api import load_scene
+                from avskit.api import load_scene
 
                 s = load_scene(name, self.dataset_root)
             self.scenes[name] = s
         return s
 
     def run(self, task: Task) -> tuple:
-        from ..episode import run_episode
+        from avskit.run.episode import run_episode
 
         try:
             scene = self.scene(task.scene)
@@ -91,7 +91,7 @@ def _watch_parent(ppid: int) -> None:
             os._exit(1)
 
 
-def _init_pool_worker(payload: dict, scene_blobs: dict, threads: int = 1) -> None:
+def init_pool_worker(payload: dict, scene_blobs: dict, threads: int = 1) -> None:
     """Build the worker's components; ``threads`` = cores / workers for torch, BLAS and numba.
 
     Without the limit every worker's torch (``tdid``) starts one OpenMP thread per core,
@@ -107,7 +107,7 @@ def _init_pool_worker(payload: dict, scene_blobs: dict, threads: int = 1) -> Non
     _WORKER = _Worker(payload, scene_blobs)
 
 
-def _init_ray_worker(payload: dict, scenes_ref) -> None:
+def init_ray_worker(payload: dict, scenes_ref) -> None:
     global _WORKER
     import ray
 
@@ -117,12 +117,12 @@ def _init_ray_worker(payload: dict, scenes_ref) -> None:
     _WORKER = _Worker(payload, blobs)
 
 
-def _run_task(task: Task) -> tuple:
+def run_task(task: Task) -> tuple:
     assert _WORKER is not None, "worker not initialised"
     return _WORKER.run(task)
 
 
-def _scene_blobs(scenes: dict) -> dict[str, bytes | None]:
+def scene_blobs(scenes: dict) -> dict[str, bytes | None]:
     """Each scene pickled once (None: not picklable, the worker loads it by name)."""
     out: dict[str, bytes | None] = {}
     for name, s in scenes.items():
@@ -133,7 +133,7 @@ def _scene_blobs(scenes: dict) -> dict[str, bytes | None]:
     return out
 
 
-def _results_inprocess(tasks, payload, scenes) -> Iterator[tuple]:
+def results_inprocess(tasks, payload, scenes) -> Iterator[tuple]:
     w = _Worker(payload, {})
     w.scenes.update(scenes)
     for t in tasks:
@@ -177,7 +177,7 @@ class SceneQueues:
         return longest.pop() if longest else None
 
 
-class _PoolRun:
+class PoolRun:
     """Local ``spawn`` processes, one ``concurrent.futures`` executor each: unlike
     ``multiprocessing.Pool`` it fails loudly instead of hanging when a worker dies (OOM
     kill, segfault) or its initializer raises. Each process has its own executor so that
@@ -191,11 +191,11 @@ class _PoolRun:
         from concurrent.futures import ProcessPoolExecutor
 
         threads = max(1, (os.cpu_count() or 1) // workers)
-        blobs = _scene_blobs(scenes)
+        blobs = scene_blobs(scenes)
         self.queues = SceneQueues(tasks, workers)
         self.inflight: dict = {}  # future -> worker index
         with sigint_blocked():  # workers are spawned by submit(): no Ctrl-C tracebacks from them
-            self.executors = [ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=_init_pool_worker,
+            self.executors = [ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=init_pool_worker,
                                                   initargs=(payload, blobs, threads)) for _ in range(workers)]
             for w in range(workers):
                 for _ in range(self.PREFETCH):
@@ -204,7 +204,7 @@ class _PoolRun:
     def _submit(self, w: int) -> None:
         task = self.queues.next(w)
         if task is not None:
-            self.inflight[self.executors[w].submit(_run_task, task)] = w
+            self.inflight[self.executors[w].submit(run_task, task)] = w
 
     def __iter__(self):
         from concurrent.futures import FIRST_COMPLETED, wait
@@ -246,20 +246,20 @@ def _ray_crashed(exc: BaseException) -> WorkerCrashed:
 
 class _RayWorker:
     """One Ray actor: a :class:`_Worker` in its own process (``ray.remote`` is applied in
-    :class:`_RayRun`, so that this module does not import ray)."""
+    :class:`RayRun`, so that this module does not import ray)."""
 
     def __init__(self, payload: dict, scene_blobs) -> None:
-        _init_ray_worker(payload, scene_blobs)
+        init_ray_worker(payload, scene_blobs)
 
     def run(self, task: Task) -> tuple:
-        return _run_task(task)
+        return run_task(task)
 
     def loaded_scenes(self) -> list[str]:
         """The scenes this actor has loaded (for inspection)."""
         return sorted(_WORKER.scenes) if _WORKER is not None else []
 
 
-class _RayRun:
+class RayRun:
     """Ray actors, one per worker, each fed by scene like the local pool
     (:class:`SceneQueues`, ``PREFETCH`` episodes in flight per actor), so that a cluster
     does each frame's detector work once per actor too."""
@@ -289,7 +289,7 @@ class _RayRun:
             self.started = True
         n = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
         actor = ray.remote(num_cpus=1)(_RayWorker)
-        scenes_ref = ray.put(_scene_blobs(scenes))
+        scenes_ref = ray.put(scene_blobs(scenes))
         self.actors = [actor.remote(payload, scenes_ref) for _ in range(n)]
         self.queues = SceneQueues(tasks, n)
         self.inflight: dict = {}  # ObjectRef -> actor index

@@ -13,27 +13,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
 
-from ..episode import episode_seed
-from ..errors import AvskitError
-from ..methods import MethodSpec, resolve_method
-from .config import EvalConfig
-
-DIFFICULTIES = ("easy", "medium", "hard")
-#: the benchmark scenes per difficulty: synthetic (default) and the paper's AVD scans
-#: (with ``--dataset-root``; paper §5, Table 3).
-BENCHMARK_SCENES: dict[str, dict[str, tuple[str, ...]]] = {
-    "synthetic": {
-        "easy": ("syn_easy_1", "syn_easy_2"),
-        "medium": ("syn_medium_1", "syn_medium_2", "syn_medium_3"),
-        "hard": ("syn_hard_1", "syn_hard_2", "syn_hard_3"),
-    },
-    "avd": {
-        "easy": ("Home_005_2", "Home_015_1"),
-        "medium": ("Home_001_2", "Home_014_2", "Home_016_1"),
-        "hard": ("Home_003_2", "Home_004_2", "Home_013_1"),
-    },
-}
-
+from avskit.run.episode import episode_seed
+from avskit.errors import AvskitError
+from avskit.interfaces import PRESET_SLOTS
+from avskit.run.methods import MethodSpec, resolve_method
+from avskit.evaluation.config import EvalConfig
 
 @dataclass(frozen=True)
 class MethodPlan:
@@ -45,7 +29,7 @@ class MethodPlan:
     options: dict[str, dict[str, Any]]
 
     def build(self):
-        from ..api import build_components
+        from avskit.api import build_components
 
         return build_components(self.spec, detector=self.detector, options=self.options)[1]
 
@@ -67,64 +51,11 @@ class Task:
 
 
 
-#: how a benchmark group is written in ``--scenes`` (a bare name is always one scene)
-GROUP_PREFIX = "benchmark:"
-
-
-def resolve_scene_names(text: str | Iterable[str], dataset_root: str | None = None) -> list[str]:
-    """``a,b`` → those scenes; ``benchmark`` → all 8 benchmark scenes;
-    ``benchmark:easy|medium|hard`` → that difficulty's benchmark scenes (AVD scans with a
-    dataset root, synthetic otherwise).
-
-    A bare name is one scene, the same one ``avskit search --scene`` runs: ``easy`` is the
-    quick synthetic scene, ``hard-3`` a quick scene with seed 3, ``syn_easy_1`` a benchmark
-    scene. (Before, ``easy`` meant the easy benchmark group, so quick scenes could not be
-    evaluated and one name meant two things.)
-    """
-    items = [s.strip() for s in (text.split(",") if isinstance(text, str) else text)]
-    table = BENCHMARK_SCENES["avd"] if dataset_root else _synthetic_benchmark()
-    out: list[str] = []
-    for item in items:
-        if not item:
-            continue
-        if item == "benchmark":
-            names = [n for d in DIFFICULTIES for n in table[d]]
-        elif item.startswith(GROUP_PREFIX):
-            group = item[len(GROUP_PREFIX):]
-            if group not in table:
-                raise AvskitError(f"unknown benchmark group {item!r}; known: benchmark, "
-                                  + ", ".join(GROUP_PREFIX + d for d in DIFFICULTIES))
-            names = list(table[group])
-        else:
-            names = [item]
-        out += [n for n in names if n not in out]
-    if not out:
-        raise AvskitError("no scenes given (--scenes a,b | benchmark | benchmark:easy|medium|hard)")
-    return out
-
-
-def _synthetic_benchmark() -> dict[str, tuple[str, ...]]:
-    """The synthetic source's own benchmark list (``benchmark: True``), else the constants."""
-    try:
-        from ..registry import get_registry
-
-        listed = get_registry().create("scene_source", "synthetic").list_scenes()
-        table: dict[str, list[str]] = {}
-        for s in listed:
-            if s.get("benchmark") and s.get("difficulty") in DIFFICULTIES:
-                table.setdefault(s["difficulty"], []).append(s["name"])
-        if all(table.get(d) for d in DIFFICULTIES):
-            return {d: tuple(table[d]) for d in DIFFICULTIES}
-    except Exception:  # no synthetic source: the documented names
-        pass
-    return BENCHMARK_SCENES["synthetic"]
-
-
-def _register_plugins(modules: Iterable[str], paths: Iterable[str] = ()) -> None:
+def register_plugin_modules(modules: Iterable[str], paths: Iterable[str] = ()) -> None:
     """Import extra plugin modules and register them (idempotent)."""
     import importlib
 
-    from ..registry import get_registry
+    from avskit.registry import get_registry
 
     for p in paths:
         if p not in sys.path:
@@ -146,7 +77,7 @@ def _register_plugins(modules: Iterable[str], paths: Iterable[str] = ()) -> None
             raise AvskitError(f"plugin module {name!r} failed to register: {bad[0].error}")
 
 
-def _plugin_paths(modules: Iterable[str]) -> list[str]:
+def plugin_paths(modules: Iterable[str]) -> list[str]:
     """sys.path entries that make ``modules`` importable in a fresh process."""
     out = []
     for name in modules:
@@ -160,10 +91,10 @@ def _plugin_paths(modules: Iterable[str]) -> list[str]:
     return out
 
 
-def _accepts(kind: str, component: str, option: str) -> bool:
+def accepts_option(kind: str, component: str, option: str) -> bool:
     import dataclasses
 
-    from ..registry import get_registry
+    from avskit.registry import get_registry
 
     cls = get_registry().get(kind, component).cls
     opts = getattr(cls, "Options", None)
@@ -180,7 +111,7 @@ def check_input_files(options: dict[str, dict[str, Any]]) -> None:
     for slot_opts in options.values():
         path = (slot_opts or {}).get("calibration")
         if path:
-            from ..calibration import load_f1_table
+            from avskit.formats.calibration import load_f1_table
 
             load_f1_table(path)
 
@@ -199,10 +130,10 @@ def plan_methods(config: EvalConfig) -> list[MethodPlan]:
             continue
         labels.add(spec.label)
         options: dict[str, dict[str, Any]] = {}
-        for slot in ("planner", "belief", "termination", "docking"):
+        for slot in PRESET_SLOTS:
             comp = getattr(spec, slot)
             for opt, value in slot_opts.get(slot, {}).items():
-                if _accepts(slot, comp, opt):
+                if accepts_option(slot, comp, opt):
                     options.setdefault(slot, {})[opt] = value
                     used[(slot, opt)] = True
         if config.detector_options:
@@ -250,16 +181,3 @@ def episode_list(scenes: dict, methods: Iterable[str], seed: int,
             for m in methods:
                 tasks.append(Task(m, name, tid, s, es))
     return tasks
-
-
-
-def _difficulty_from_name(name: str) -> str | None:
-    for table in BENCHMARK_SCENES.values():
-        for d, names in table.items():
-            if name in names:
-                return d
-    low = name.lower()
-    for d in DIFFICULTIES:
-        if d in low:
-            return d
-    return None

@@ -34,7 +34,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from ..errors import AvskitError
+from avskit.errors import AvskitError
+from avskit.runtime.fileio import to_jsonable
 
 #: env arguments that the evaluation sets, never a policy
 PROTOCOL_KWARGS = ("scene", "detector", "detector_options", "dataset_root", "max_moves", "eval_seed",
@@ -59,7 +60,7 @@ class PolicyPlan:
 
     def check(self, scene) -> None:
         """Fail early, with one line, if the policy's ``env_kwargs`` do not make an env."""
-        from ..gym import AVSEnv
+        from avskit.gym import AVSEnv
 
         try:
             AVSEnv(scene, self.detector, detector_options=self.detector_options or None, max_moves=self.max_moves,
@@ -69,14 +70,14 @@ class PolicyPlan:
 
     def describe(self) -> dict:
         """What run.json records (and ``--resume`` compares) for this row."""
-        from ..registry import get_registry
+        from avskit.registry import get_registry
 
         det = get_registry().create("detector", self.detector, self.detector_options or None)
-        return {"policy": self.ref, "components": {"policy": self.ref, "env": _jsonable(self.env_kwargs),
+        return {"policy": self.ref, "components": {"policy": self.ref, "env": to_jsonable(self.env_kwargs),
                                                    "detector": det.describe()}}
 
     def providers(self) -> dict:
-        from ..registry import get_registry
+        from avskit.registry import get_registry
 
         e = get_registry().get("detector", self.detector)
         return {f"policy:{self.label}": {"plugin": self.ref, "distribution": None, "version": None},
@@ -98,7 +99,7 @@ class PolicyRunner:
     def _get(self, scene):
         got = self._by_scene.get(scene.name)
         if got is None:
-            from ..gym import AVSEnv
+            from avskit.gym import AVSEnv
 
             p = self.plan
             env = AVSEnv(scene, p.detector, detector_options=p.detector_options or None, max_moves=p.max_moves,
@@ -111,7 +112,7 @@ class PolicyRunner:
         return got
 
     def run_episode(self, scene, target, start: int, *, seed: int, method: str, max_moves: int):
-        """One protocol episode; returns its :class:`avskit.episode.EpisodeRecord`."""
+        """One protocol episode; returns its :class:`avskit.run.episode.EpisodeRecord`."""
         env, act = self._get(scene)
         obs, info = env.reset(seed=seed, options={"target": target.instance_id, "start": int(start)})
         if env.episode_seed != seed:  # the env derives it exactly as episode_list does
@@ -208,8 +209,3 @@ def _module_root(module: str) -> list[str]:
     depth = module.count(".") + (1 if p.name == "__init__.py" else 0)
     return [str(p.parents[depth])]
 
-
-def _jsonable(v):
-    from ..interfaces import _jsonable as j
-
-    return j(v)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import sys
 
-class _progress:
+class eval_progress:
     """Rich progress on stderr: done/total, rate, ETA, running SR per method."""
 
     def __init__(self, total: int, methods: list[str], enabled: bool = True) -> None:

@@ -16,14 +16,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from ..errors import AvskitError
-from .config import EvalConfig, _fingerprint_conflicts, _providers, _versions, config_ids
-from .executors import EpisodeFailed, _PoolRun, _RayRun, _results_inprocess
-from .plan import _difficulty_from_name, _plugin_paths, _register_plugins, episode_list, plan_methods
-from .progress import _progress
-from .signals import interrupt_once
-from .store import (CONFIG_FIELD, EPISODES_FILE, FOREIGN, TORN, HOLDER_FILE, LOCK_FILE, RUN_FILE, JsonlWriter,
-                    ResultsError, _json_default, _write_json_atomic, check_writable, load_run_info, prepare_output, read_episodes,
+from avskit.errors import AvskitError
+from avskit.runtime.fileio import json_default
+from avskit.interfaces import PRESET_SLOTS
+from avskit.evaluation.config import EvalConfig, fingerprint_conflicts, component_providers, package_versions, config_ids
+from avskit.evaluation.executors import EpisodeFailed, PoolRun, RayRun, results_inprocess
+from avskit.evaluation.plan import episode_list, plan_methods, plugin_paths, register_plugin_modules
+from avskit.scene.names import difficulty_from_name
+from avskit.evaluation.progress import eval_progress
+from avskit.evaluation.signals import interrupt_once
+from avskit.formats.records import (CONFIG_FIELD, EPISODES_FILE, FOREIGN, TORN, HOLDER_FILE, LOCK_FILE, RUN_FILE, JsonlWriter,
+                    ResultsError, write_json_atomic, check_writable, load_run_info, prepare_output, read_episodes,
                     record_key, repair_episodes, writer_lock)
 
 
@@ -110,7 +113,7 @@ def _check_resume(out: Path, fingerprint: dict, ids: dict[str, str], say) -> tup
     ef = read_episodes(ep_path, config_ids=ids)
     how = "use another --out, or --overwrite to start again"
     if run_info.get("config"):
-        probs = _fingerprint_conflicts(run_info["config"], fingerprint)
+        probs = fingerprint_conflicts(run_info["config"], fingerprint)
         if probs:
             raise ResultsError(f"cannot resume {out}: it was run with another configuration "
                                f"({'; '.join(probs)}); {how}")
@@ -138,18 +141,18 @@ def _check_resume(out: Path, fingerprint: dict, ids: dict[str, str], say) -> tup
 
 def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, overwrite, progress,
                 command, on_result, log) -> EvalResult:
-    from ..api import load_scene
+    from avskit.api import load_scene
 
     t0 = time.perf_counter()
     started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     say = log or (lambda msg: print(msg, file=sys.stderr))
 
-    _register_plugins(config.plugins)
+    register_plugin_modules(config.plugins)
     plans = plan_methods(config)
-    described = {p.label: {"parts": {k: getattr(p.spec, k) for k in ("belief", "termination", "docking", "planner")},
+    described = {p.label: {"parts": {k: getattr(p.spec, k) for k in PRESET_SLOTS},
                            "components": p.build().describe()} for p in plans}
     if config.policies:  # learned policies: one more row each (avskit.evaluation.policies)
-        from .policies import plan_policies
+        from avskit.evaluation.policies import plan_policies
 
         policy_plans = plan_policies(config, {p.label for p in plans})
         described.update({p.label: p.describe() for p in policy_plans})
@@ -165,7 +168,7 @@ def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, 
     tasks = episode_list(scenes, [p.label for p in plans], config.seed, config.max_episodes)
 
     fingerprint = {
-        "scenes": {n: {"difficulty": s.difficulty or _difficulty_from_name(n), "source": s.source,
+        "scenes": {n: {"difficulty": s.difficulty or difficulty_from_name(n), "source": s.source,
                        "poses": s.n, "locations": s.k, "targets": len(s.targets)} for n, s in scenes.items()},
         "methods": described, "detector": config.detector, "detector_options": config.detector_options,
         "component_options": config.component_options, "sims": config.sims, "seed": config.seed,
@@ -198,8 +201,8 @@ def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, 
         "avskit_run": 1,
         "config": fingerprint,
         "config_ids": config_ids(fingerprint),
-        "providers": {**run_info.get("providers", {}), **_providers(plans)},
-        "versions": _versions(),
+        "providers": {**run_info.get("providers", {}), **component_providers(plans)},
+        "versions": package_versions(),
         "runs": runs,
     }
     n_cpu = os.cpu_count() or 1
@@ -212,7 +215,7 @@ def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, 
                 "done": 0, "wall_s": 0.0, "setup_s": 0.0, "run_s": 0.0, "episodes_per_s": 0.0,
                 "finished_utc": started}
     payload = {"plans": plans, "max_moves": config.max_moves, "dataset_root": config.dataset_root,
-               "plugins": list(config.plugins), "plugin_paths": _plugin_paths(config.plugins)}
+               "plugins": list(config.plugins), "plugin_paths": plugin_paths(config.plugins)}
     if skipped:
         say(f"resume: {skipped} of {len(tasks)} episodes already in {ep_path}, {len(todo)} to run")
 
@@ -229,14 +232,14 @@ def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, 
             _write_run_json(run_path, run_info)
             if todo:
                 if ray_address:
-                    runner = _RayRun(todo, payload, scenes, workers, ray_address)
+                    runner = RayRun(todo, payload, scenes, workers, ray_address)
                     this_run["workers"] = runner.workers
                 elif n_workers == 1:
                     runner = None
                 else:
-                    runner = _PoolRun(todo, payload, scenes, n_workers)
-                results = iter(runner) if runner is not None else _results_inprocess(todo, payload, scenes)
-                with _progress(len(todo), [p.label for p in plans], enabled=progress) as advance:
+                    runner = PoolRun(todo, payload, scenes, n_workers)
+                results = iter(runner) if runner is not None else results_inprocess(todo, payload, scenes)
+                with eval_progress(len(todo), [p.label for p in plans], enabled=progress) as advance:
                     for res in results:
                         if res[0] == "error":
                             m, s, tgt, st = res[1]
@@ -297,13 +300,13 @@ def _write_run_json(path: Path, info: dict) -> None:
     import errno
 
     try:
-        _write_json_atomic(path, info)
+        write_json_atomic(path, info)
         return
     except OSError as exc:
         first = exc
     if first.errno in (errno.ENOSPC, errno.EDQUOT) and path.exists():
         try:
-            data = (json.dumps(info, indent=2, default=_json_default) + "\n").encode()
+            data = (json.dumps(info, indent=2, default=json_default) + "\n").encode()
             with open(path, "r+b") as f:
                 f.write(data)
                 f.truncate()

@@ -9,7 +9,7 @@ from typing import List, Optional
 
 import typer
 
-from avskit.cli.detectors import load_scenes, scene_names, stderr_console
+from avskit.cli.common import load_scenes, scene_names, stderr_console
 from avskit.errors import AvskitError
 
 
@@ -46,7 +46,7 @@ def train(
     """Train a TDID network on scenes' frames and target views and save a checkpoint."""
     if detector != "tdid":
         raise AvskitError(f"only 'tdid' can be trained, got {detector!r}")
-    from avskit.fileio import check_output
+    from avskit.runtime.fileio import check_output
 
     check_output(out)  # before training
     from .tdid import require_torch
@@ -56,7 +56,7 @@ def train(
 
     fast_cpu_math(torch)
     if threads > 0:
-        from avskit.threads import limit_threads
+        from avskit.runtime.threads import limit_threads
 
         limit_threads(threads)
         torch.set_num_threads(threads)
@@ -67,7 +67,7 @@ def train(
     if config not in CONFIGS:
         raise AvskitError(f"unknown TDID config {config!r}; known: {', '.join(CONFIGS)}")
     console = stderr_console()
-    names = scene_names(scenes)
+    names = scene_names(scenes, dataset_root)
     model0 = load_checkpoint(init)[0] if init else None
     cfg = dict(CONFIGS[config]) if model0 is None else dict(model0.config)
     if image_width:

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from avskit.pose_graph import distances_from
+from avskit.scene.pose_graph import distances_from
 from avskit.scene import Scene
 
 

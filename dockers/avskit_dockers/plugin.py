@@ -4,7 +4,8 @@ from avskit.hookspecs import hookimpl
 
 @hookimpl
 def register_docking_strategies(register):
-    from .docking import ProbDocking, VisualDocking
+    from .prob import ProbDocking
+    from .visual import VisualDocking
 
     register(ProbDocking)
     register(VisualDocking)

@@ -5,7 +5,7 @@ from avskit.hookspecs import hookimpl
 @hookimpl
 def register_planners(register):
     from .pomcp import POMCPPlanner
-    from .random_walk import RandomPlanner
+    from .random import RandomPlanner
 
     register(POMCPPlanner)
     register(RandomPlanner)

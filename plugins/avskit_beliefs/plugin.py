@@ -4,7 +4,7 @@ from avskit.hookspecs import hookimpl
 
 @hookimpl
 def register_belief_updaters(register):
-    from .exploration_belief import ExplorationBelief
+    from .explore import ExplorationBelief
     from .standard import StandardBelief
 
     register(StandardBelief)

@@ -11,7 +11,7 @@ Rules (each parameter is a field of :class:`AVDLoadParams`, also an ``-o`` optio
 * **Frames and handedness.** AVD's world has y vertical and the floor in x–z; the camera
   frame is x right, y down, z forward and ``R`` maps world → camera, so the camera's right
   axis in world coordinates is ``R[0]``. avskit's floor is x–y with z up and a camera
-  whose right axis is (sin θ, −cos θ) (:func:`avskit.localisation.camera_to_world`). The
+  whose right axis is (sin θ, −cos θ) (:func:`avskit.scene.localisation.camera_to_world`). The
   map (X, Z) → (x, y) is a proper rotation iff AVD's y points *down*; then θ =
   atan2(dir_z, dir_x). If AVD's y points up, (X, Z) → (x, y) would mirror the scene (depth
   back-projected to the left of where the camera looks), so y is negated: (X, Z) →
@@ -37,15 +37,15 @@ Rules (each parameter is a field of :class:`AVDLoadParams`, also an ``-o`` optio
   ``annotations.json`` (each one's covering image box is the annotated box), else ignored.
   A folder whose ``avskit_scene.json`` has no ``box_pixels`` entry was written by an older
   avskit with boxes at the camera's resolution, and is read so.
-* **Floor map**: :func:`avskit.floor_map.floor_map_from_depth` over every pose's depth
+* **Floor map**: :func:`avskit.scene.floor_map.floor_map_from_depth` over every pose's depth
   image (the generator calls the same function on the same depth, so a written synthetic
-  scene gets its own map back), with the :class:`~avskit.floor_map.FloorMapParams` the
+  scene gets its own map back), with the :class:`~avskit.scene.floor_map.FloorMapParams` the
   writer recorded in ``avskit_scene.json`` (else the defaults), overridden by
   ``map_resolution``, ``max_depth_m`` and ``depth_stride`` (0 = the recorded/default stride
   × max(1, depth width // 320), so full-resolution AVD depth is sampled about as densely
   as 320-pixel synthetic depth). Candidate locations:
-  :func:`avskit.floor_map.candidate_locations`.
-* **Visibility** ``L``: :func:`avskit.visibility.compute_visibility` with the recorded
+  :func:`avskit.scene.floor_map.candidate_locations`.
+* **Visibility** ``L``: :func:`avskit.scene.visibility.compute_visibility` with the recorded
   visibility parameters (else the camera's horizontal FOV and VisibilityParams' ranges),
   ``max_range`` / ``min_range`` overriding.
 * **Cache**: grid, locations, L and fused target positions are kept in
@@ -59,7 +59,7 @@ Rules (each parameter is a field of :class:`AVDLoadParams`, also an ``-o`` optio
   image_positions with the poses to tell mm / m / raw world units; without it mm); else
   fused from the GT boxes: each box of the instance with difficulty ≤
   ``fuse_max_difficulty`` (all boxes if there is none) is localised with the depth under
-  its central part (:func:`avskit.localisation.localise_in_frame`) and the component-wise
+  its central part (:func:`avskit.scene.localisation.localise_in_frame`) and the component-wise
   median over views is the position. The location is the nearest candidate location.
 * **Destinations**: ``AVDB/destination_images.json`` when present; else the poses whose
   frame shows the target with difficulty ≤ ``dest_max_difficulty`` and the box centre in
@@ -289,7 +289,7 @@ class AVDFrames(BoxScaling):
     Scene's ``gt_boxes``, detector outputs in Scene pixels) to stored-image pixels
     (multiply x by sx, y by sy); ``scale`` = 1 / sx, as the synthetic frames have it.
     Depth may be stored at another size than RGB: use the depth array's own shape
-    (:func:`avskit.localisation.localise_in_frame` does).
+    (:func:`avskit.scene.localisation.localise_in_frame` does).
     """
 
     def __init__(self, scene_dir: Path, image_names: list[str], full_camera: Camera,
@@ -394,9 +394,9 @@ def _module_sig(*mods) -> str:
 
 
 def _floor_map_params(params: AVDLoadParams, depth_width: int, written: dict | None = None):
-    """The :class:`avskit.floor_map.FloorMapParams` used: the writer's (``avskit_scene.json``) or the
+    """The :class:`avskit.scene.floor_map.FloorMapParams` used: the writer's (``avskit_scene.json``) or the
     defaults, then this loader's ``map_*`` overrides."""
-    from avskit.floor_map import FloorMapParams
+    from avskit.scene.floor_map import FloorMapParams
 
     names = {f.name for f in fields(FloorMapParams)}
     base = FloorMapParams(**{k: (tuple(v) if isinstance(v, list) else v)
@@ -412,7 +412,7 @@ def _floor_map_params(params: AVDLoadParams, depth_width: int, written: dict | N
 
 def _visibility_kwargs(params: AVDLoadParams, camera: Camera, written: dict | None = None) -> dict:
     """hfov (the writer's, else the camera's), max_range and min_range for compute_visibility."""
-    from avskit.visibility import VisibilityParams
+    from avskit.scene.visibility import VisibilityParams
 
     vp = VisibilityParams()
     w = written or {}
@@ -429,7 +429,7 @@ def estimate_mount_height(frames: "AVDFrames", poses: np.ndarray, fmp, sample: i
     the heights (robust to a few points below the floor), the densest 1 cm bin within
     [−5 cm, +15 cm] of it.
     """
-    from avskit.floor_map import points_from_depth
+    from avskit.scene.floor_map import points_from_depth
 
     idx = np.unique(np.linspace(0, len(poses) - 1, min(sample, len(poses))).astype(int))
     cam = replace(frames.full_camera, mount_height=0.0)
@@ -452,7 +452,7 @@ def _nearest(locations: np.ndarray, p: np.ndarray) -> int:
 
 
 def _write_cache(path: Path, arrays: dict) -> None:
-    from avskit.fileio import atomic_write
+    from avskit.runtime.fileio import atomic_write
 
     try:
         with atomic_write(path, suffix=".npz") as tmp:
@@ -572,7 +572,8 @@ def load_scene_folder(scene_dir: Path | str, **params) -> Scene:
 
     # -- cached products: grid, locations, L, fused positions --------------------------------
     avdb = scene_dir / "AVDB"
-    from avskit import floor_map, visibility
+    from avskit.scene import floor_map
+    from avskit.scene import visibility
 
     pdict = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(p).items() if k != "cache"}
     key_src = json.dumps({
@@ -596,7 +597,7 @@ def load_scene_folder(scene_dir: Path | str, **params) -> Scene:
             mount = estimate_mount_height(frames, poses, fmp)
         full_cam = replace(camera, mount_height=float(mount))
         frames.full_camera = full_cam
-        grid, locations, L = _build_map(frames, poses, full_cam, fmp, _visibility_kwargs(p, full_cam, smeta.get("visibility")))
+        grid, locations, L = build_map(frames, poses, full_cam, fmp, _visibility_kwargs(p, full_cam, smeta.get("visibility")))
         cached = {"key": np.array(key), "cells": grid.cells, "origin": np.array(grid.origin, float),
                   "resolution": np.array(grid.resolution, float), "locations": locations,
                   "L": np.packbits(L, axis=1), "k": np.array(L.shape[1]), "mount_height": np.array(float(mount))}
@@ -700,10 +701,10 @@ def _scene_boxes(scene_dir: Path, names: list[str], boxes: list[np.ndarray], ima
     return [image_to_full_boxes(b, image_size, full_size) for b in boxes], note
 
 
-def _build_map(frames: AVDFrames, poses: np.ndarray, camera: Camera, fmp, vis_kw: dict):
-    """Floor map (:func:`avskit.floor_map.floor_map_from_depth`), candidate locations and L."""
-    from avskit.floor_map import candidate_locations, floor_map_from_depth
-    from avskit.visibility import compute_visibility
+def build_map(frames: AVDFrames, poses: np.ndarray, camera: Camera, fmp, vis_kw: dict):
+    """Floor map (:func:`avskit.scene.floor_map.floor_map_from_depth`), candidate locations and L."""
+    from avskit.scene.floor_map import candidate_locations, floor_map_from_depth
+    from avskit.scene.visibility import compute_visibility
 
     depths = (frames.depth(i) for i in range(len(poses)))
     grid = floor_map_from_depth(depths, poses, camera, fmp)
@@ -715,7 +716,7 @@ def _build_map(frames: AVDFrames, poses: np.ndarray, camera: Camera, fmp, vis_kw
 
 
 def _distances(next_pose: np.ndarray, goals: np.ndarray) -> np.ndarray:
-    from avskit.pose_graph import distances_to
+    from avskit.scene.pose_graph import distances_to
 
     return distances_to(next_pose, goals)
 
@@ -792,7 +793,7 @@ def _avdb_object_positions(scene_dir: Path, st: _Structs, order, pos_mm, fsign, 
 
 
 def _fuse_position(frames: AVDFrames, poses, gt_boxes, tid: int, p: AVDLoadParams):
-    from avskit.localisation import localise_in_frame
+    from avskit.scene.localisation import localise_in_frame
 
     views = [(i, b) for i, bb in enumerate(gt_boxes) for b in bb if b[4] == tid]
     good = [(i, b) for i, b in views if b[5] <= p.fuse_max_difficulty] or views

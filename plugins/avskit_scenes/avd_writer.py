@@ -65,7 +65,7 @@ from typing import Callable
 import numpy as np
 
 from avskit.errors import DatasetError
-from avskit.fileio import atomic_write
+from avskit.runtime.fileio import atomic_write
 from avskit.scene import Scene
 
 from .avd import FULL_BOXES_FILE, MAT_FIELDS, META_FILE, depth_name, read_instance_id_map
@@ -391,7 +391,7 @@ def write_scene(scene: Scene, scene_dir: Path | str, *, image_size: tuple[int, i
     import cv2
     import scipy.io
 
-    from avskit.pose_graph import distances_to
+    from avskit.scene.pose_graph import distances_to
 
     scene_dir = Path(scene_dir)
     root = scene_dir.parent

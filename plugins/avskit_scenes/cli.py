@@ -83,7 +83,7 @@ def generate(
     target = root / scene_name
     if target.exists() and not overwrite:
         raise AvskitError(f"{target} exists (use --overwrite to replace it)")
-    from avskit.fileio import check_output
+    from avskit.runtime.fileio import check_output
 
     check_output(target, folder=True)  # before generating
     from rich.console import Console
@@ -145,7 +145,7 @@ def show(
     start: Optional[int] = typer.Option(None, "--start", help="Start pose drawn with its heading."),
 ) -> None:
     """Draw the top-down map (like the paper's Fig. 4) or, with --frame, one RGB-D frame with GT boxes."""
-    from avskit.fileio import check_output
+    from avskit.runtime.fileio import check_output
 
     from .show import draw_frame, draw_map
 

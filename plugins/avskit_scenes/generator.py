@@ -23,10 +23,10 @@ follows from it. Pipeline (:func:`generate_scene`):
    8-neighbour of the lattice nearest the heading (within 15°: 30° and 60° both go
    diagonally), ``backward`` to the opposite one, −1 when that point is not a position;
    ``rotate_cw`` = θ − 30°, ``rotate_ccw`` = θ + 30°.
-3. **Map** (:func:`avskit.floor_map.floor_map_from_depth`): depth of every pose rendered at
+3. **Map** (:func:`avskit.scene.floor_map.floor_map_from_depth`): depth of every pose rendered at
    ``frame_size`` (only the map's stride pixels), quantised to uint16 mm, back-projected —
    exactly what the AVD loader does with the written depth PNGs.
-4. **H** = candidate cells (row-major), **L** = :func:`avskit.visibility.compute_visibility`.
+4. **H** = candidate cells (row-major), **L** = :func:`avskit.scene.visibility.compute_visibility`.
 5. **GT boxes**: per pose, each object whose projected 3D box meets the image is ray-cast
    over that rectangle at ``frame_size``; the box is the bounding box of the pixels where the
    object is the first hit (≥ ``gt_min_pixels``), scaled to 1920×1080 and intersected with
@@ -48,10 +48,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from avskit.floor_map import FloorMapParams, candidate_locations, floor_map_from_depth
-from avskit.projection import box_corners, box_difficulty, project_box
+from avskit.scene.floor_map import FloorMapParams, candidate_locations, floor_map_from_depth
+from avskit.scene.projection import box_corners, box_difficulty, project_box
 from avskit.scene import ACTIONS, AVD_CAMERA, Camera, Scene, Target
-from avskit.visibility import VisibilityParams, compute_visibility
+from avskit.scene.visibility import VisibilityParams, compute_visibility
 
 from .layout import FURNITURE, OBJECT, WALL, Box3D, Layout
 
@@ -602,7 +602,7 @@ def gt_boxes(layout: Layout, poses: np.ndarray, camera: Camera = AVD_CAMERA,
 def make_targets(layout: Layout, poses: np.ndarray, next_pose: np.ndarray, locations: np.ndarray,
                  boxes: list[np.ndarray], camera: Camera, p: GenParams, rng: np.random.Generator):
     """Targets with destinations and starts (module doc, step 6); and the difficulty limit used per target."""
-    from avskit.pose_graph import distances_to
+    from avskit.scene.pose_graph import distances_to
 
     allb = [(i, b) for i, bs in enumerate(boxes) for b in bs]
     per_obj: dict[int, list] = {}

@@ -10,7 +10,7 @@ directional light plus ambient, light direction/intensity/tint varied per scene 
 ``layout.light_seed``. Depth is the z-distance along the optical axis in millimetres
 (rounded; 0 where nothing is hit or beyond 65.535 m), as a depth camera stores it.
 
-Conventions of :mod:`avskit.projection`: pixel (u, v) integer = pixel centre; the camera is
+Conventions of :mod:`avskit.scene.projection`: pixel (u, v) integer = pixel centre; the camera is
 scaled to ``image_size`` with :meth:`Camera.scaled`.
 
 numba is imported when the first frame is rendered (kernels are cached on disk).

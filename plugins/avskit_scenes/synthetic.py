@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from avskit.errors import SceneError
-from avskit.fileio import atomic_write
+from avskit.runtime.fileio import atomic_write
 from avskit.interfaces import SceneSource
 
 #: quick scenes: name → (difficulty, seed, AVD scene number)
@@ -72,15 +72,17 @@ BENCHMARK_IMAGE_SIZE = (320, 180)
 
 
 def cache_root() -> Path:
-    """The per-user avskit cache folder (:func:`avskit.paths.cache_root`)."""
-    from avskit.paths import cache_root as root
+    """The per-user avskit cache folder (:func:`avskit.runtime.paths.cache_root`)."""
+    from avskit.runtime.paths import cache_root as root
 
     return root()
 
 
 def code_key() -> str:
     """Generator version + a short hash of the sources that determine a generated scene."""
-    from avskit import floor_map, projection, visibility
+    from avskit.scene import floor_map
+    from avskit.scene import projection
+    from avskit.scene import visibility
 
     from . import generator
 

@@ -5,7 +5,7 @@ from avskit.hookspecs import hookimpl
 @hookimpl
 def register_termination_rules(register):
     from .detection import DetectionTermination
-    from .probabilistic import ProbTermination
+    from .prob import ProbTermination
 
     register(DetectionTermination)
     register(ProbTermination)

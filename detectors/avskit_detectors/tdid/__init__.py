@@ -84,7 +84,7 @@ class TDIDDetector(Detector):
         if o.backbone not in CONFIGS:
             raise OptionError(f"tdid.backbone must be one of {', '.join(CONFIGS)}, got {o.backbone!r}")
         if o.threads > 0:
-            from avskit.threads import limit_threads
+            from avskit.runtime.threads import limit_threads
 
             limit_threads(o.threads)  # numba's frame renderer too (avskit/threads.py)
             torch.set_num_threads(o.threads)
@@ -95,7 +95,7 @@ class TDIDDetector(Detector):
     def _make_cache(self, torch):
         import hashlib
 
-        from avskit.paths import cache_root
+        from avskit.runtime.paths import cache_root
 
         from .cache import CACHE_VERSION, DetectionCache, file_sha256
 

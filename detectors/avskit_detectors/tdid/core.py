@@ -18,14 +18,14 @@ VERSION = 1
 
 
 # --------------------------------------------------------------------------- inputs
-def _normalise_arithmetic(bgr: np.ndarray) -> torch.Tensor:
+def normalise_arithmetic(bgr: np.ndarray) -> torch.Tensor:
     x = torch.from_numpy(np.ascontiguousarray(bgr)).float().div_(255.0)
     x = (x - torch.tensor(MEAN)) / torch.tensor(STD)
     return x.permute(2, 0, 1).contiguous()
 
 
-#: (3, 256) float32: :func:`_normalise_arithmetic` of every uint8 value in every channel
-_NORMALISED = _normalise_arithmetic(np.repeat(np.arange(256, dtype=np.uint8)[:, None, None], 3, axis=2))[:, :, 0].numpy()
+#: (3, 256) float32: :func:`normalise_arithmetic` of every uint8 value in every channel
+_NORMALISED = normalise_arithmetic(np.repeat(np.arange(256, dtype=np.uint8)[:, None, None], 3, axis=2))[:, :, 0].numpy()
 
 
 def normalise(bgr: np.ndarray) -> torch.Tensor:
@@ -34,7 +34,7 @@ def normalise(bgr: np.ndarray) -> torch.Tensor:
     A table lookup of that arithmetic (elementwise, so the same floats; tests/test_tdid.py)."""
     bgr = np.asarray(bgr)
     if bgr.dtype != np.uint8 or bgr.ndim != 3 or bgr.shape[2] != 3:
-        return _normalise_arithmetic(bgr)
+        return normalise_arithmetic(bgr)
     out = np.empty((3,) + bgr.shape[:2], np.float32)
     for c in range(3):
         np.take(_NORMALISED[c], bgr[:, :, c], out=out[c])
@@ -105,7 +105,7 @@ def detect_boxes(model: TDID, bgr: np.ndarray | None, views: torch.Tensor | None
         cls, box = model.factored_forward(fs, *factored)
     else:
         cls, box = model(None, None if emb is not None else views[None], emb=emb, fs=fs)
-    hf, wf = model._feat_shape
+    hf, wf = model.feature_shape
     anchors = model.anchors(hf, wf)
     # softmax over (background, target) = sigmoid of the logit difference; only anchors
     # scoring ≥ min_score can survive, so only they are sorted (the same top pre_nms)
@@ -146,7 +146,7 @@ def flush_denormals(t: torch.Tensor) -> torch.Tensor:
 
 def save_checkpoint(model: TDID, path: str | Path, meta: dict | None = None) -> Path:
     """A dict {format, version, config, state_dict, meta} with ``torch.save`` (atomic rename)."""
-    from avskit.fileio import atomic_write
+    from avskit.runtime.fileio import atomic_write
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

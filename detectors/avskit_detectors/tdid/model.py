@@ -194,7 +194,7 @@ class TDID(nn.Module):
         b, _, hf, wf = joint.shape
         cls = self.cls_head(joint).permute(0, 2, 3, 1).reshape(b, hf * wf * self.n_anchors, 2)
         box = self.box_head(joint).permute(0, 2, 3, 1).reshape(b, hf * wf * self.n_anchors, 4)
-        self._feat_shape = (hf, wf)
+        self.feature_shape = (hf, wf)
         return cls, box
 
     # ------------------------------------------------------------------ factored head

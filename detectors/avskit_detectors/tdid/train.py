@@ -230,7 +230,7 @@ def batch_loss(model: TDID, imgs: torch.Tensor, views: torch.Tensor, gts: list[t
     non-target anchors (IoU < 0.3) per image (online hard-negative mining).
     """
     cls, box = model(imgs, views)
-    hf, wf = model._feat_shape
+    hf, wf = model.feature_shape
     anchors = model.anchors(hf, wf)
     losses = []
     for i, gt in enumerate(gts):

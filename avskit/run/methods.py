@@ -1,6 +1,6 @@
 """Method presets (the paper's rows) and component mixes like ``explore+prob+visual``.
 
-DESIGN §3: ``pomp`` = standard + detection + visual, ``pomp-be`` = explore + detection +
+docs/design.md §3: ``pomp`` = standard + detection + visual, ``pomp-be`` = explore + detection +
 visual, ``pomp-pd`` = standard + prob + prob, ``pomp-be-pd`` = explore + prob + prob, all
 with the ``pomcp`` planner; ``random`` is the random-walk baseline (the ``random``
 planner, stopping at the first detection and docking like POMP).
@@ -9,9 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 
-from .errors import AvskitError
-
-PARTS = ("belief", "termination", "docking", "planner")
+from avskit.errors import AvskitError
+from avskit.interfaces import PRESET_SLOTS
 
 
 @dataclass(frozen=True)
@@ -24,9 +23,9 @@ class MethodSpec:
     docking: str = "prob"
     planner: str = "pomcp"
 
-    def with_overrides(self, **parts: str | None) -> "MethodSpec":
-        """Replace the named parts; the label becomes a component mix when anything changed."""
-        changes = {k: v for k, v in parts.items() if v is not None and getattr(self, k) != v}
+    def with_overrides(self, **slots: str | None) -> "MethodSpec":
+        """Replace the named slots; the label becomes a component mix when anything changed."""
+        changes = {k: v for k, v in slots.items() if v is not None and getattr(self, k) != v}
         if not changes:
             return self
         spec = replace(self, **changes)
@@ -51,9 +50,9 @@ def resolve_method(name: str) -> MethodSpec:
     """A preset name, or a mix ``belief+termination+docking[+planner]``."""
     if name in PRESETS:
         return PRESETS[name]
-    parts = name.split("+")
-    if len(parts) in (3, 4) and all(parts):
-        spec = MethodSpec(name, *parts)
+    names = name.split("+")
+    if len(names) in (len(PRESET_SLOTS) - 1, len(PRESET_SLOTS)) and all(names):
+        spec = MethodSpec(name, *names)
         return replace(spec, label=spec.mix_label())
     raise AvskitError(f"unknown method {name!r}; presets: {', '.join(PRESETS)}; "
                       "or a mix belief+termination+docking[+planner], e.g. explore+prob+visual")

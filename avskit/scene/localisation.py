@@ -9,7 +9,7 @@ Shared by every image detector (DESIGN §1, "localise box with depth"). Steps:
    gives the object's depth;
 3. the box centre is back-projected with the intrinsics (depth = distance along the
    optical axis, as AVD's registered depth and the synthetic renderer store it) into the
-   world with :func:`avskit.projection.backproject` (camera x right, y down, z forward;
+   world with :func:`avskit.scene.projection.backproject` (camera x right, y down, z forward;
    pose (x, y, θ); optical centre at ``camera.mount_height``);
 4. the map point is the world (x, y); the location is the nearest candidate location.
 
@@ -24,8 +24,8 @@ from collections import OrderedDict
 
 import numpy as np
 
-from .projection import backproject
-from .scene import Camera, Scene
+from avskit.scene.projection import backproject
+from avskit.scene.model import Camera, Scene
 
 #: depth beyond this is an artefact in AVD (AVD-FORMAT.md: "values beyond ~7–9 m")
 MAX_RANGE_M = 7.0

@@ -13,8 +13,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from .metrics import ERROR_TYPES, spl_term
-from .results import DIFFICULTY_ORDER, difficulties_of, method_order
+from avskit.results.metrics import ERROR_TYPES, spl_term
+from avskit.results.tables import DIFFICULTY_ORDER, difficulties_of, method_order
 
 SUCCESS_FIG = "fig_success_by_path_length.png"
 ERRORS_FIG = "fig_errors.png"
@@ -181,7 +181,7 @@ def plot_errors(records: list[dict], path: str | Path, *, methods: list[str] | N
 def write_figures(out_dir: str | Path, records: list[dict] | None = None,
                   run_info: dict | None = None) -> list[Path]:
     """Both figures into ``out_dir``; returns their paths."""
-    from .results import load_records, read_run_info
+    from avskit.results.tables import load_records, read_run_info
 
     out_dir = Path(out_dir)
     if records is None:

@@ -112,3 +112,12 @@ def average_path_length(records: Iterable) -> float:
 
 def spl(records: Iterable) -> float:
     return summarise(records).spl
+
+
+def format_mean_se(value: float, se: float = math.nan, digits: int = 2) -> str:
+    """``0.85 ± 0.08``; ``0.85`` without a standard error; ``–`` for no value (NaN)."""
+    if math.isnan(value):
+        return "–"
+    if math.isnan(se):
+        return f"{value:.{digits}f}"
+    return f"{value:.{digits}f} ± {se:.{digits}f}"

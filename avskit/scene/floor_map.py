@@ -33,8 +33,8 @@ from typing import Iterable
 
 import numpy as np
 
-from .projection import backproject_depth_image
-from .scene import Camera, Cell, GridMap
+from avskit.scene.projection import backproject_depth_image
+from avskit.scene.model import Camera, Cell, GridMap
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from .errors import SceneError
+from avskit.errors import SceneError
 
 #: Default action set, in the AVDB scorer's order (0 forward, 1 backward, 2 rotate_cw, 3 rotate_ccw).
 ACTIONS: tuple[str, ...] = ("forward", "backward", "rotate_cw", "rotate_ccw")
@@ -130,7 +130,7 @@ class Scene:
     * ``next_pose`` (n, A) int32: pose after action a, −1 where impossible; columns follow
       ``actions`` (default :data:`ACTIONS`).
     * ``grid``: the floor map; ``locations`` (k, 2) world xy of the candidate locations H.
-    * ``L`` (n, k) bool: visibility (:func:`avskit.visibility.compute_visibility`).
+    * ``L`` (n, k) bool: visibility (:func:`avskit.scene.visibility.compute_visibility`).
     * ``targets``: instance id → :class:`Target`.
     * ``gt_boxes``: per pose an (m, 6) int array ``xmin, ymin, xmax, ymax, instance_id,
       difficulty`` in ``camera`` pixels (inclusive, AVD convention).
@@ -222,7 +222,7 @@ class Scene:
 
     def distances_to(self, goals: np.ndarray) -> np.ndarray:
         """Moves from every pose to the nearest of ``goals`` (BFS on G); −1 = unreachable."""
-        from .pose_graph import distances_to
+        from avskit.scene.pose_graph import distances_to
 
         return distances_to(self.next_pose, goals)
 

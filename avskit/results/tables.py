@@ -16,7 +16,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
-from .metrics import ERROR_TYPES, Summary, macro_average, summarise
+from avskit.formats.records import load_run_info, read_jsonl
+from avskit.scene.names import difficulty_from_name
+from avskit.results.metrics import format_mean_se, ERROR_TYPES, Summary, macro_average, summarise
 
 DIFFICULTY_ORDER = ("easy", "medium", "hard")
 
@@ -38,28 +40,22 @@ class Table:
 
 def load_records(path: str | Path) -> list[dict]:
     """All complete episode records of an ``episodes.jsonl`` (a torn last line is skipped)."""
-    from .evaluation import read_jsonl
-
     return read_jsonl(Path(path))[0]
 
 
 def read_run_info(out_dir: str | Path) -> dict:
     """run.json of an eval folder; ``{}`` if it is absent or unusable (not a JSON object...)."""
-    from .evaluation import load_run_info
-
     return load_run_info(Path(out_dir))[0]
 
 
 def difficulties_of(records: Iterable[dict], run_info: dict | None = None) -> dict[str, str]:
     """Scene → difficulty from run.json, else from the scene name; ``other`` if unknown."""
-    from .evaluation import _difficulty_from_name
-
     known = ((run_info or {}).get("config") or {}).get("scenes", {})
     out = {}
     for r in records:
         s = r["scene"]
         if s not in out:
-            d = (known.get(s) or {}).get("difficulty") or _difficulty_from_name(s)
+            d = (known.get(s) or {}).get("difficulty") or difficulty_from_name(s)
             out[s] = d or "other"
     return out
 
@@ -121,14 +117,6 @@ def error_breakdown(records: Iterable[dict], methods: list[str]) -> dict:
 
 
 # --------------------------------------------------------------------------- formatting
-def _fmt(v: float, se: float, digits: int) -> str:
-    if math.isnan(v):
-        return "–"
-    if math.isnan(se):
-        return f"{v:.{digits}f}"
-    return f"{v:.{digits}f} ± {se:.{digits}f}"
-
-
 def _best(row: Row, attr: str, lower: bool):
     vals = [(getattr(c, attr), m) for m, c in row.cells.items() if not math.isnan(getattr(c, attr))]
     if len(vals) < 2:
@@ -176,7 +164,7 @@ def format_markdown(table: Table, run_info: dict | None = None, title: str = "av
                 cells += ["–"] * 3
                 continue
             for a, digits in (("sr", 2), ("apl", 2), ("spl", 2)):
-                txt = _fmt(getattr(c, a), getattr(c, a + "_se"), digits)
+                txt = format_mean_se(getattr(c, a), getattr(c, a + "_se"), digits)
                 if best[a] and m in best[a] and txt != "–":
                     txt = f"**{txt}**"
                 cells.append(txt)
@@ -224,7 +212,7 @@ def write_summary(out_dir: str | Path, records: list[dict] | None = None,
     if run_info is None:
         run_info = read_run_info(out_dir)
     table = build_table(records, difficulties_of(records, run_info), method_order(records, run_info))
-    from .fileio import atomic_write
+    from avskit.runtime.fileio import atomic_write
 
     for name, text in (("summary.md", format_markdown(table, run_info)), ("summary.csv", format_csv(table))):
         with atomic_write(out_dir / name) as tmp:  # never half a summary (Ctrl-C, full disk)

@@ -27,7 +27,7 @@ import json
 import math
 from pathlib import Path
 
-from .errors import AvskitError, MissingExtraError
+from avskit.errors import AvskitError, MissingExtraError
 
 GT_FILE = "ground_truth.json"
 DETECTIONS_FILE = "detections.json"
@@ -149,7 +149,7 @@ def _clean(v) -> float | None:
 
 def write_coco(out_dir: str | Path, queries) -> dict:
     """Write the three files of the module docstring into ``out_dir``; returns the evaluation."""
-    from .fileio import atomic_write
+    from avskit.runtime.fileio import atomic_write
 
     gt, dets = coco_files(queries)
     result = evaluate(gt, dets)

@@ -1,5 +1,6 @@
-"""The AVDB benchmark's submission format, both ways: write avskit's episodes as one, and
-score one from any system with the benchmark scorer's rules (plus avskit's SPL).
+"""The AVDB benchmark's files: a scene's scorer view (pointers, destinations, shortest
+paths) and the submission format, read and written. Scoring with the benchmark scorer's
+rules (plus avskit's SPL) is :mod:`avskit.results.score`.
 
 **Submission** (the input of ``AOS_eval.py`` in ``ammirato/AVDB_evaluation``)::
 
@@ -35,13 +36,13 @@ ignored, as the official scorer does, and counted.
 from __future__ import annotations
 
 import json
-import math
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable, Mapping
 
-from .errors import AvskitError, DatasetError
+from avskit.errors import AvskitError, DatasetError
+from avskit.runtime.fileio import read_json
 
 #: the AVDB scorer's action ids (== avskit's action indices)
 ACTION_IDS: dict[int, str] = {0: "forward", 1: "backward", 2: "rotate_cw", 3: "rotate_ccw"}
@@ -62,9 +63,8 @@ class AVDBScene:
     shortest: Mapping[str, Mapping[str, tuple[int, int]]]  # target id → start image → (L0, L1)
 
 
-def _read_json(path: Path):
-    from .fileio import read_json
-
+def read_avd_json(path: Path):
+    """An AVD JSON file, or a DatasetError naming it."""
     return read_json(path, "AVD file")
 
 
@@ -72,9 +72,9 @@ def read_avdb_scene(scene_dir: str | Path) -> AVDBScene:
     """The files the official scorer reads: ``annotations.json`` and ``AVDB/destination_images.json``,
     ``AVDB/shortest_path_lengths.json``; DatasetError naming a missing or malformed one."""
     d = Path(scene_dir)
-    ann = _read_json(d / "annotations.json")
-    dest = _read_json(d / "AVDB" / "destination_images.json")
-    spl = _read_json(d / "AVDB" / "shortest_path_lengths.json")
+    ann = read_avd_json(d / "annotations.json")
+    dest = read_avd_json(d / "AVDB" / "destination_images.json")
+    spl = read_avd_json(d / "AVDB" / "shortest_path_lengths.json")
     try:
         pointers = {img: {m: str(rec.get(m) or "") for m in ACTION_IDS.values()} for img, rec in ann.items()}
         destinations = {str(t): frozenset(v) for t, v in dest.items()}
@@ -120,34 +120,8 @@ def replay(scene: AVDBScene, start: str, actions: Iterable[int]) -> str:
     return cur
 
 
-# --------------------------------------------------------------------------- scoring
-@dataclass(frozen=True)
-class PathScore:
-    """One evaluated (scene, target, start) pair."""
-
-    scene: str
-    target: str
-    start: str
-    success: bool
-    length: int
-    nearest: int  # L0: shortest path to the nearest destination
-    closest: int  # L1: the scorer's second figure
-    final: str
-
-
-@dataclass
-class ScoreReport:
-    """Every scored pair, and what was left out."""
-
-    paths: list[PathScore]
-    ignored: int = 0  # paths from starts the benchmark does not list
-    missing: dict = field(default_factory=dict)  # (scene, target) → missing starts (partial only)
-
-
 def load_submission(path: str | Path) -> dict:
     """A submission file, checked for its shape; SubmissionError naming the file otherwise."""
-    from .fileio import read_json
-
     path = Path(path)
     data = read_json(path, "submission file", SubmissionError)
     if not isinstance(data, dict) or not data:
@@ -164,87 +138,6 @@ def load_submission(path: str | Path) -> dict:
                                           "a list of action ids 0 (forward), 1 (backward), 2 (rotate_cw), "
                                           "3 (rotate_ccw)")
     return data
-
-
-def score_submission(submission: Mapping, scenes: Mapping[str, AVDBScene], *, partial: bool = False) -> ScoreReport:
-    """Replay every evaluated pair of ``scenes`` (module docstring); SubmissionError when the
-    submission names an unknown target or image, or (unless ``partial``) lacks a pair."""
-    report = ScoreReport([])
-    for sname, sc in scenes.items():
-        if sname not in submission:
-            raise SubmissionError(f"the submission has no paths for scene {sname!r} "
-                                  f"(it has: {', '.join(sorted(submission))})")
-        sub = submission[sname]
-        for tid, starts in sub.items():
-            if str(tid) not in sc.destinations or str(tid) not in sc.shortest:
-                raise SubmissionError(f"scene {sname!r}: target {tid} is not a benchmark target of the scene "
-                                      f"(AVDB/destination_images.json has {', '.join(sorted(sc.destinations, key=_num))})")
-            for start in starts:
-                if start not in sc.pointers:
-                    raise SubmissionError(f"scene {sname!r}, target {tid}: start {start!r} is not an image of the "
-                                          "scene (annotations.json)")
-        for tid in sorted(sc.shortest, key=_num):
-            evaluated = sc.shortest[tid]
-            given = sub.get(tid, {})
-            lacking = [s for s in evaluated if s not in given]
-            if lacking and not partial:
-                raise SubmissionError(f"scene {sname!r}, target {tid}: no path for {len(lacking)} of the "
-                                      f"{len(evaluated)} benchmark starts (first: {lacking[0]}); score the submitted "
-                                      "starts only with --partial")
-            if lacking:
-                report.missing[(sname, tid)] = lacking
-            report.ignored += sum(1 for s in given if s not in evaluated)
-            for start, (l0, l1) in evaluated.items():
-                if start not in given:
-                    continue
-                acts = given[start]
-                final = replay(sc, start, acts)
-                report.paths.append(PathScore(sname, tid, start, final in sc.destinations[tid], len(acts),
-                                              l0, l1, final))
-    return report
-
-
-def _num(t: str):
-    return (0, int(t), "") if str(t).isdigit() else (1, 0, str(t))
-
-
-def summary(paths: list[PathScore]):
-    """SR / APL / SPL (with standard errors) and the scorer's nearest-destination ratio, as
-    :func:`avskit.metrics.summarise` computes them for ``summary.md``."""
-    from .metrics import summarise
-
-    return summarise({"success": p.success, "path_length": p.length, "shortest_path_length": p.nearest,
-                      "error_type": None} for p in paths)
-
-
-def closest_ratio(paths: list[PathScore]) -> float:
-    """The scorer's third figure with ``closest_dests=True``: mean L1 / len(path) over successes."""
-    r = [p.closest / p.length if p.length else 1.0 for p in paths if p.success]
-    return sum(r) / len(r) if r else math.nan
-
-
-def score_table(report: ScoreReport) -> list[dict]:
-    """One row per scene, then ``Average`` (mean over scenes, summary.md's convention) and
-    ``All (pooled)`` (the official scorer's figures)."""
-    from .metrics import macro_average
-
-    rows = []
-    per = {}
-    for sname in dict.fromkeys(p.scene for p in report.paths):
-        ps = [p for p in report.paths if p.scene == sname]
-        per[sname] = summary(ps)
-        rows.append(_row(sname, per[sname], ps))
-    if len(per) > 1:
-        avg = macro_average(list(per.values()))
-        rows.append(_row("Average", avg, None))
-    rows.append(_row("All (pooled)", summary(report.paths), report.paths))
-    return rows
-
-
-def _row(name: str, s, paths) -> dict:
-    return {"scene": name, "n": s.n, "sr": s.sr, "sr_se": s.sr_se, "apl": s.apl, "apl_se": s.apl_se,
-            "spl": s.spl, "spl_se": s.spl_se, "avdb_nearest": s.avdb_spl,
-            "avdb_closest": closest_ratio(paths) if paths is not None else math.nan}
 
 
 # --------------------------------------------------------------------------- writing
@@ -274,7 +167,7 @@ def submission_path(out_dir: str | Path, method: str) -> Path:
 def write_submissions(out_dir: str | Path, records: Iterable[Mapping],
                       names_of: Callable[[str], list[str]]) -> list[Path]:
     """Write one AVDB submission file per method into ``out_dir`` (atomically); returns the paths."""
-    from .fileio import atomic_write
+    from avskit.runtime.fileio import atomic_write
 
     written = []
     for method, sub in submission_from_records(records, names_of).items():
@@ -285,59 +178,6 @@ def write_submissions(out_dir: str | Path, records: Iterable[Mapping],
     return written
 
 
-def write_results_submissions(out_dir: str | Path, records: list[Mapping], run_info: Mapping | None = None) -> list[Path]:
-    """The ``submission_<method>.json`` files of an eval results folder (``avskit eval`` /
-    ``avskit report``): scene image names from the run's dataset root (``run.json``) or the
-    built-in scenes. Submission files of methods no longer in ``records`` are removed, so the
-    folder never mixes runs."""
-    root = ((run_info or {}).get("config") or {}).get("dataset_root")
-    written = write_submissions(out_dir, records, scene_image_names(root))
-    for old in Path(out_dir).glob(f"{SUBMISSION_PREFIX}*.json"):
-        if old not in written:
-            old.unlink(missing_ok=True)
-    return written
-
-
-def scene_image_names(dataset_root: str | Path | None = None) -> Callable[[str], list[str]]:
-    """``names_of(scene)`` for :func:`write_submissions`: a folder under ``dataset_root`` gives
-    its sorted ``annotations.json`` keys (the AVD loader's pose order, read without building
-    the scene), any other name the loaded scene's ``image_names``."""
-    def names_of(scene: str) -> list[str]:
-        if dataset_root is not None:
-            ann = Path(dataset_root) / scene / "annotations.json"
-            if ann.exists():
-                data = _read_json(ann)
-                if not isinstance(data, dict):
-                    raise DatasetError(f"{ann}: expected an object keyed by image name")
-                return sorted(data)
-        from .api import load_scene
-
-        return image_names(load_scene(scene, None))
-    return names_of
-
-
-def load_scenes_for_scoring(names: Iterable[str], dataset_root: str | Path | None) -> dict[str, AVDBScene]:
-    """Scorer views of the named scenes: folders under ``dataset_root`` read as the official
-    scorer reads them; other names (built-in scenes) loaded and converted."""
-    out = {}
-    for nm in names:
-        d = Path(dataset_root) / nm if dataset_root is not None else None
-        if d is not None and (d / "annotations.json").exists():
-            out[nm] = read_avdb_scene(d)
-            continue
-        from .api import load_scene
-
-        try:
-            scene = load_scene(nm, None)
-        except AvskitError as exc:
-            where = f"under {dataset_root}" if dataset_root is not None else "(AVD scenes need --dataset-root)"
-            raise SubmissionError(f"scene {nm!r} of the submission is not a scene folder {where} "
-                                  f"nor a built-in scene: {exc}") from None
-        out[nm] = avdb_scene_from(scene)
-    return out
-
-
-__all__ = ["ACTION_IDS", "AVDBScene", "PathScore", "ScoreReport", "SubmissionError", "read_avdb_scene",
-           "avdb_scene_from", "replay", "load_submission", "score_submission", "summary", "closest_ratio",
-           "score_table", "submission_from_records", "write_submissions", "submission_path",
-           "scene_image_names", "load_scenes_for_scoring", "image_names", "write_results_submissions"]
+__all__ = ["ACTION_IDS", "AVDBScene", "SubmissionError", "read_avdb_scene", "avdb_scene_from", "replay",
+           "load_submission", "submission_from_records", "write_submissions", "submission_path", "image_names",
+           "read_avd_json"]

@@ -44,7 +44,7 @@ def check_output(path: str | Path, folder: bool = False) -> None:
     (a probe file, created and removed: permission bits alone miss a read-only file
     system, ``/sys``, or root's exemptions).
     """
-    from .errors import AvskitError
+    from avskit.errors import AvskitError
 
     path = Path(path)
     if path.exists():
@@ -74,7 +74,7 @@ def read_json(path: str | Path, what: str = "file", error: type = None):
     the OS error."""
     import json
 
-    from .errors import DatasetError
+    from avskit.errors import DatasetError
 
     error = error or DatasetError
     path = Path(path)
@@ -90,3 +90,34 @@ def read_json(path: str | Path, what: str = "file", error: type = None):
         raise error(f"{what} {path} is not a text (JSON) file") from None
     except json.JSONDecodeError as exc:
         raise error(f"{what} {path}: malformed JSON at line {exc.lineno} column {exc.colno}") from None
+
+
+def to_jsonable(value):
+    """``value`` as plain JSON data: numbers, strings, None, lists and string-keyed dicts as
+    they are (recursively), numpy scalars and arrays as numbers and lists, anything else as
+    its ``str``."""
+    if value is None or isinstance(value, (str, bool, int, float)):
+        return value
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(x) for x in value]
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(x) for k, x in value.items()}
+    try:
+        return json_default(value)
+    except TypeError:
+        return str(value)
+
+
+def json_default(o):
+    """``json.dumps(default=...)`` for numpy scalars and arrays; TypeError for anything else."""
+    import numpy as np
+
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.bool_):
+        return bool(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

@@ -7,7 +7,7 @@ when a location in view is probable enough (Eq. 1: ``p_j ← p_j d_j / Σ p d``)
 The likelihood model (``model``)
 --------------------------------
 ``derived`` (default) comes from what a calibration measures for the target's class
-(:func:`avskit.calibration.search_stats`, written by ``avskit detectors calibrate``):
+(:func:`avskit.formats.calibration.search_stats`, written by ``avskit detectors calibrate``):
 
 * ``r`` — recall: P(o = 1 with a true box | target in view). r may depend on the
   distance from the pose to the location (``recall_by_distance``: the pooled profile
@@ -84,7 +84,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from avskit.calibration import DEFAULT_F1, REPEAT_RADIUS, DetectionModel, load_calibration
+from avskit.formats.calibration import DEFAULT_F1, REPEAT_RADIUS, DetectionModel, load_calibration
 from avskit.errors import OptionError
 from avskit.interfaces import Exit, Observation, TerminationRule
 

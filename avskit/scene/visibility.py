@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scene import AVD_CAMERA, Cell, GridMap
+from avskit.scene.model import AVD_CAMERA, Cell, GridMap
 
 
 @dataclass(frozen=True)

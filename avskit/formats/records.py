@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
 
-from ..errors import AvskitError
+from avskit.errors import AvskitError
+from avskit.runtime.fileio import atomic_write, check_output, json_default
 
 EPISODES_FILE = "episodes.jsonl"
 RUN_FILE = "run.json"
@@ -168,8 +169,6 @@ def read_jsonl(path: Path, repair: bool = False) -> tuple[list[dict], int]:
 def repair_episodes(ef: EpisodesFile) -> None:
     """Make the file hold exactly ``ef.records``: cut a torn end; rewrite it (atomically)
     when lines inside were skipped, appending those lines to ``<file>.removed``."""
-    from ..fileio import atomic_write
-
     path = ef.path
     if not ef.n_skipped:
         return
@@ -231,20 +230,6 @@ class JsonlWriter:
                 self.fd = -1
 
 
-def _json_default(o):
-    import numpy as np
-
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.floating):
-        return float(o)
-    if isinstance(o, np.bool_):
-        return bool(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
 _FAST_FIELDS: tuple[str, ...] | None = None
 _FAST_OK: bool | None = None
 
@@ -274,14 +259,12 @@ def _record_dict(record) -> dict:
 def record_line(record) -> str:
     """The JSONL line of one EpisodeRecord: ``to_json()`` as compact JSON (deterministic:
     no timing, fixed key order)."""
-    return json.dumps(_record_dict(record), separators=(",", ":"), default=_json_default)
+    return json.dumps(_record_dict(record), separators=(",", ":"), default=json_default)
 
 
-def _write_json_atomic(path: Path, obj: dict) -> None:
-    from ..fileio import atomic_write
-
+def write_json_atomic(path: Path, obj: dict) -> None:
     with atomic_write(path) as tmp:
-        tmp.write_text(json.dumps(obj, indent=2, default=_json_default) + "\n")
+        tmp.write_text(json.dumps(obj, indent=2, default=json_default) + "\n")
 
 
 def _os_reason(exc: OSError) -> str:
@@ -299,8 +282,6 @@ def check_writable(out: Path) -> None:
             if not parent.is_dir():
                 raise ResultsError(f"--out {out} cannot be created: {parent} is a file, not a folder")
             break
-    from ..fileio import check_output
-
     try:
         check_output(out, folder=True)  # a real probe file: permission bits miss /sys, read-only mounts
     except AvskitError as exc:

@@ -7,8 +7,8 @@ termination rule exposes it: PD's probability R), the FOV of the current pose
 reader only) and this step's detections (true positive / false positive). Frames are
 written as PNG and, optionally, as an animated GIF.
 
-The episode is run with :func:`avskit.episode.run_episode` and its ``on_step`` hook; the
-seed is :func:`avskit.episode.episode_seed` of the global seed, so ``avskit viz --seed S``
+The episode is run with :func:`avskit.run.episode.run_episode` and its ``on_step`` hook; the
+seed is :func:`avskit.run.episode.episode_seed` of the global seed, so ``avskit viz --seed S``
 shows exactly the episode that ``avskit eval --seed S`` recorded.
 """
 from __future__ import annotations
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .scene import Cell, Scene, Target
+from avskit.scene import Cell, Scene, Target
 
 #: a detection whose map point lies within this distance (m) of the target is a true positive
 TP_RADIUS = 0.5
@@ -214,12 +214,12 @@ def visualise_episode(scene: Scene, target, start: int, components, *, method: s
     """Run one episode, write ``step_NNN.png`` frames, ``episode.gif`` and ``episode.json``."""
     import imageio.v3 as iio
 
-    from .episode import run_episode
+    from avskit.run.episode import run_episode
 
     if not isinstance(target, Target):
         target = scene.target(target)
     if not 0 <= int(start) < scene.n:
-        from .errors import AvskitError
+        from avskit.errors import AvskitError
 
         raise AvskitError(f"start pose {start} outside 0..{scene.n - 1} of scene {scene.name!r}")
     out = Path(out)

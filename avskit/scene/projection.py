@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .scene import Camera
+from avskit.scene.model import Camera
 
 #: points nearer than this along the optical axis are "behind" the camera
 NEAR = 1e-3

@@ -1,0 +1,117 @@
+"""``avskit report DIR``: rebuild summary.md / summary.csv, the AVDB submission files and the
+figures of an eval results folder from its ``episodes.jsonl``.
+
+The functions here are also what ``avskit eval`` writes at its end.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import typer
+
+from avskit.errors import AvskitError
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``report`` to the main app."""
+
+    @app.command("report")
+    def report_cmd(
+        outdir: Path = typer.Argument(..., help="An eval output directory (with episodes.jsonl)."),
+        plots: bool = typer.Option(True, "--plots/--no-plots", help="Rebuild the figures too."),
+        as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
+    ) -> None:
+        """Rebuild summary.md / summary.csv (and the figures) from OUTDIR/episodes.jsonl."""
+        if not (outdir / "episodes.jsonl").is_file():
+            raise AvskitError(f"{outdir} has no episodes.jsonl (run avskit eval --out {outdir} first)")
+        write_report(outdir, plots, as_json, None)
+
+
+def load_for_report(out: Path, quiet: bool = False) -> tuple[list, dict]:
+    """Records of ``out`` (each episode once, only this run's configuration) and run.json;
+    says on stderr what was skipped and why, and when run.json is unusable."""
+    from avskit.evaluation import config_ids, load_run_info, read_episodes
+
+    info, problem = load_run_info(out)
+    if problem and not quiet:
+        typer.echo(f"warning: {problem}; the summary is written without the recorded configuration", err=True)
+    ef = read_episodes(out / "episodes.jsonl", config_ids=config_ids(info.get("config") or {}))
+    if ef.n_skipped and not quiet:
+        typer.echo(f"warning: {ef.describe_skipped()}; {len(ef.records)} episodes counted", err=True)
+    return ef.records, info
+
+
+def report_after_interrupt(out: Path) -> None:
+    """After Ctrl-C: summary.md/.csv of the episodes on disk (no figures), quietly and
+    without being interrupted again; never raises."""
+    from avskit.evaluation import interrupts_deferred
+    from avskit.results.tables import write_summary
+
+    try:
+        with interrupts_deferred(reraise=False):
+            records, info = load_for_report(out, quiet=True)
+            if records:
+                write_summary(out, records, info)
+    except Exception:  # the interrupt message matters more than the summary
+        pass
+
+
+def write_report(out: Path, plots: bool, as_json: bool, records) -> None:
+    from avskit.results.tables import write_summary
+
+    if records is None:
+        records, info = load_for_report(out)
+    else:  # just written by eval: already one per key
+        from avskit.evaluation import load_run_info
+
+        info = load_run_info(out)[0]
+    if not records:
+        typer.echo(f"no finished episodes in {out}", err=True)
+        return
+    table = write_summary(out, records, info)
+    written = [out / "summary.md", out / "summary.csv"]
+    try:  # the AVDB scorer's input, one file per method (avskit score reads it)
+        from avskit.evaluation.submissions import write_results_submissions
+
+        written += write_results_submissions(out, records, info)
+    except AvskitError as exc:
+        typer.echo(f"warning: no AVDB submission files: {exc}", err=True)
+    if plots:
+        from avskit.results.plots import write_figures
+
+        written += write_figures(out, records, info)
+    print_overall(table)
+    typer.echo("wrote " + ", ".join(str(p) for p in written), err=True)
+    if as_json:
+        rows = [{"level": r.level, "difficulty": r.difficulty, "scene": r.scene,
+                 "methods": {m: {k: v for k, v in c.__dict__.items()} for m, c in r.cells.items()}}
+                for r in table.rows]
+        typer.echo(json.dumps(no_nan({"rows": rows, "errors": table.errors})))
+
+
+def no_nan(o):
+    """NaN (no value, e.g. APL without successes) → null, so that stdout is strict JSON."""
+    if isinstance(o, float):
+        return None if o != o else o
+    if isinstance(o, dict):
+        return {k: no_nan(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [no_nan(v) for v in o]
+    return o
+
+
+def print_overall(table, stream=sys.stderr) -> None:
+    from avskit.results.metrics import format_mean_se
+
+    rows = {r.level: r for r in table.rows if r.level in ("overall",)}
+    overall = rows.get("overall")
+    if overall is None:
+        return
+    print("Average over scenes:  method  SR  APL  SPL", file=stream)
+    for m in table.methods:
+        c = overall.cells.get(m)
+        if c is not None:
+            print(f"  {m:<24} SR {format_mean_se(c.sr, c.sr_se, 2):<14} APL {format_mean_se(c.apl, c.apl_se, 1):<14} "
+                  f"SPL {format_mean_se(c.spl, c.spl_se, 2)}", file=stream)
