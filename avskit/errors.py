@@ -41,7 +41,7 @@ class UnknownComponentError(AvskitError, KeyError):
 
 
 class SceneError(AvskitError):
-    """A Scene that violates its contract (DESIGN §2)."""
+    """A Scene that violates its contract (docs/design.md §2)."""
 
 
 class DatasetError(AvskitError):
@@ -57,7 +57,20 @@ class CheckpointError(AvskitError):
 
 
 class MissingExtraError(AvskitError):
-    """A component that needs an optional extra (``pip install avskit[...]``)."""
+    """A component that needs an optional extra (:func:`install_command` says how to get it)."""
+
+
+def install_command(extra: str) -> str:
+    """How to install an optional extra of this avskit: ``pip install -e ".[tdid]"`` in a
+    source checkout (the one this avskit runs from), ``pip install "avskit[tdid]"`` otherwise."""
+    import os
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    if not (root / "pyproject.toml").is_file():
+        return f'pip install "avskit[{extra}]"'
+    here = Path(os.getcwd()).resolve()
+    return f'pip install -e "{"." if here == root else root}[{extra}]"'
 
 
 class AmbiguousComponentError(UnknownComponentError):

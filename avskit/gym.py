@@ -10,50 +10,31 @@ Learned policies run on the same scenes, episodes and success rule as the planne
 
 (``gymnasium.make("avskit.gym:avskit/AVS-v0", ...)`` imports this module itself.)
 
-The episode is the AVD protocol of :mod:`avskit.run.episode`: the agent starts at a pose,
-has at most ``max_moves`` moves (200) and succeeds if it ends the episode in one of the
-target's destination poses. The real agent is :class:`avskit.run.episode.EpisodeEnv` — the
-same pose graph, illegal-move rule and detector call as ``run_episode`` — so this module
-adds only the Gymnasium surface:
-
-* **actions** — ``Discrete(A + 1)``: the scene's actions in AVDB order (``forward,
-  backward, rotate_cw, rotate_ccw``), then ``stop``. The AVD protocol ends when the agent
-  says it is done, so ``stop`` is an action; it costs no move. The episode also ends
-  (``truncated``) when the move budget is spent, and (``terminated``, a failure of type
-  ``other``) on an impossible move, as in ``run_episode``; ``illegal_move="stay"`` keeps
-  the pose instead (for training; not the protocol). ``info["action_mask"]`` marks the
-  possible actions.
-* **observations** — a ``Dict``; ``observations=`` picks the keys (see
-  :data:`OBSERVATION_KEYS`). By default what the real robot has: ``rgb``, ``depth``,
-  ``pose``, ``pose_index``, ``target``; on request the detector's output, the belief and
-  PD maps of avskit's own components (for hybrid methods), the field of view and more.
-* **reward** — the paper's terms (:class:`Reward`): ``found`` when the episode ends in a
-  destination pose, ``move`` per move, ``revisit`` *instead of* ``move`` for entering a
-  pose already visited; ``failure`` at an unsuccessful end and ``progress`` (distance-to-
-  goal shaping for training) are 0 by default, not in the paper.
-* **reset** — ``options={"target": id or name, "start": pose}`` is that ``avskit eval``
-  episode (the episode's random stream, e.g. a ``sim`` detector's, is seeded with
-  :func:`avskit.run.episode.episode_seed` of (``eval_seed``, scene, target, start) as in
-  ``avskit eval``); without options a (target, AVDB start) pair is drawn from the seed.
-* **info** at the end of an episode: ``success``, ``error_type``, ``path_length``,
-  ``shortest_path_length`` and ``record``, the :class:`avskit.run.episode.EpisodeRecord`.
+The episode is the AVD protocol of :mod:`avskit.run.episode`, played by the same
+:class:`avskit.run.episode.EpisodeEnv` (pose graph, illegal-move rule, detector call) as
+``run_episode``; this module adds only the Gymnasium surface — actions ``Discrete(A + 1)``
+(the scene's moves in AVDB order, then ``stop``), ``Dict`` observations chosen from
+:data:`OBSERVATION_KEYS`, the paper's reward terms (:class:`Reward`), ``reset`` options
+that pick an ``avskit eval`` episode, and the episode's record in ``info`` at its end.
+docs/gym.md describes each.
 
 gymnasium is the optional extra ``avskit[gym]``; nothing else in avskit imports it.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
 
-from avskit.errors import AvskitError, MissingExtraError, OptionError
+from avskit.errors import AvskitError, MissingExtraError, OptionError, install_command
 
 try:
     import gymnasium
     from gymnasium import spaces
 except ImportError:  # pragma: no cover - depends on the install
-    raise MissingExtraError('avskit.gym needs gymnasium: pip install "avskit[gym]"') from None
+    raise MissingExtraError(f"avskit.gym needs gymnasium: {install_command('gym')}") from None
 
 from avskit.run.checks import termination_posterior
 from avskit.run.episode import MAX_MOVES, EpisodeEnv, EpisodeRecord, episode_seed
@@ -116,9 +97,12 @@ class Reward:
         if bad:
             raise OptionError(f"unknown reward term {bad[0]!r}; known: {', '.join(sorted(known))}")
         try:
-            return replace(cls(), **{k: float(v) for k, v in value.items()})
+            terms = {k: float(v) for k, v in value.items()}
         except (TypeError, ValueError):
             raise OptionError(f"reward terms must be numbers, got {value!r}") from None
+        if not all(math.isfinite(v) for v in terms.values()):
+            raise OptionError(f"reward terms must be finite numbers, got {value!r}")
+        return replace(cls(), **terms)
 
 
 class AVSEnv(gymnasium.Env):

@@ -1,4 +1,4 @@
-"""The six component interfaces of DESIGN §3.
+"""The six component interfaces of docs/design.md §3.
 
 A component is a class with a ``name`` (its CLI name), a frozen ``Options`` dataclass
 (filled from ``-o NAME=VALUE`` / the Python API) and the methods below. Plugins register
@@ -36,7 +36,7 @@ class Component:
     #: importable modules the component needs beyond the base install (``("torch",)``);
     #: ``avskit plugins`` shows the missing ones with :attr:`install_hint`
     requires: ClassVar[tuple[str, ...]] = ()
-    #: how to get what :attr:`requires` names (``pip install "avskit[tdid]"``)
+    #: how to get what :attr:`requires` names (:func:`avskit.errors.install_command`)
     install_hint: ClassVar[str] = ""
 
     @dataclass(frozen=True)

@@ -95,3 +95,8 @@ def stderr_console():
     from rich.console import Console
 
     return Console(stderr=True)
+
+
+def plural(n: int, word: str) -> str:
+    """``word`` or ``word + "s"`` for ``n`` of it (``1 episode``, ``2 episodes``)."""
+    return word if n == 1 else word + "s"

@@ -35,7 +35,7 @@ def calibrate(
     json_out: bool = typer.Option(False, "--json", help="Also print the calibration JSON on stdout."),
     coco: Optional[str] = typer.Option(None, "--coco", metavar="DIR",
                                        help="Also write the detections and ground truth in COCO format into DIR and "
-                                            "report COCO AP / AP50 (needs pip install \"avskit[coco]\")."),
+                                            "report COCO AP / AP50 (needs the coco extra)."),
 ) -> None:
     """Run a detector over scenes' frames, match its boxes to GT (IoU ≥ 0.5, score ≥ 0.9) per
     target class and write TP/FP/FN, precision, recall and F1 per class."""

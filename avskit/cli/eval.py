@@ -12,7 +12,7 @@ from typing import List, Optional
 
 import typer
 
-from avskit.cli.common import OPT_HELP, SLOT_OPT_HELP, component_options, format_duration
+from avskit.cli.common import OPT_HELP, SLOT_OPT_HELP, component_options, format_duration, plural
 from avskit.cli.report import report_after_interrupt, write_report
 from avskit.errors import ExitCode
 
@@ -53,7 +53,7 @@ def register(app: typer.Typer) -> None:
                                               help="Worker processes (default: all cores; 1 = in this process)."),
         ray: Optional[str] = typer.Option(None, "--ray", metavar="ADDRESS",
                                           help="Run on Ray: a cluster address, auto, or local (start one here). "
-                                               "Needs pip install \"avskit[ray]\"."),
+                                               "Needs the ray extra."),
         resume: bool = typer.Option(False, "--resume", help="Skip episodes already in OUT/episodes.jsonl."),
         overwrite: bool = typer.Option(False, "--overwrite", help="Replace existing results in OUT."),
         plots: bool = typer.Option(False, "--plots", help="Also write the figures (SR/SPL by path length, errors)."),
@@ -67,52 +67,25 @@ def register(app: typer.Typer) -> None:
         policy: List[str] = typer.Option([], "--policy", metavar="[LABEL=]MODULE:FACTORY",
                                          help="Also evaluate a policy written against the avskit.gym env, as one "
                                               "more row (MODULE may be a FILE.py; repeatable; --methods '' for "
-                                              "policies only). Needs pip install \"avskit[gym]\"."),
+                                              "policies only). Needs the gym extra."),
     ) -> None:
         """Evaluate methods on scenes with the AVDB protocol (every target × its start poses)."""
-        from avskit.evaluation import (EpisodeFailed, EvalConfig, EvalInterrupted, WorkerCrashed,
-                                       resolve_scene_names, run_eval)
+        from avskit.evaluation import EvalConfig, resolve_scene_names
 
-        try:
-            root = str(dataset_root) if dataset_root else None
-            slot_opts, _ = component_options(opt, {"planner": planner_opt, "belief": belief_opt,
-                                                   "termination": termination_opt, "docking": docking_opt,
-                                                   "detector": detector_opt})
-            det_opts = slot_opts.pop("detector", {})
-            config = EvalConfig(
-                scenes=resolve_scene_names(scenes, root),
-                methods=[m.strip() for m in methods.split(",") if m.strip()],
-                detector=detector, detector_options=det_opts, component_options=slot_opts,
-                sims=sims, seed=seed, max_moves=max_moves, max_episodes=max_episodes,
-                dataset_root=root, plugins=tuple(plugin), policies=tuple(policy))
-            result = run_eval(config, out, workers=workers, ray_address=ray, resume=resume,
-                              overwrite=overwrite, progress=progress, command=["avskit"] + sys.argv[1:])
-        except EvalInterrupted as exc:  # the summary of what is on disk, then one line
-            report_after_interrupt(out)
-            typer.echo(str(exc) + ("; summary written" if (out / "summary.md").exists() else ""), err=True)
-            raise typer.Exit(130)
-        except WorkerCrashed as exc:
-            typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(int(ExitCode.INTERNAL))
-        except EpisodeFailed as exc:  # a component bug: its traceback, then exit 3
-            if exc.worker_traceback.startswith("ComponentError:"):  # checked at the boundary: one line, exit 4
-                typer.echo(f"error: {exc}; the episodes finished before it are saved (--resume continues)", err=True)
-                raise typer.Exit(int(ExitCode.COMPONENT))
-            typer.echo(exc.worker_traceback.rstrip(), err=True)
-            typer.echo(f"error: {exc}; the episodes finished before it are saved (--resume continues)", err=True)
-            raise typer.Exit(int(ExitCode.INTERNAL))
-        except KeyboardInterrupt:  # outside run_eval's own handling (e.g. while it releases its lock)
-            report_after_interrupt(out)
-            from avskit.evaluation import load_run_info
-
-            runs = load_run_info(out)[0].get("runs") or [{}]
-            finished = runs[-1].get("status") == "finished"
-            typer.echo((f"interrupted after the last episode: all episodes are saved in {out}" if finished
-                        else f"interrupted; rerun with --resume to finish {out}")
-                       + ("; summary written" if (out / "summary.md").exists() else ""), err=True)
-            raise typer.Exit(130)
+        root = str(dataset_root) if dataset_root else None
+        slot_opts, _ = component_options(opt, {"planner": planner_opt, "belief": belief_opt,
+                                               "termination": termination_opt, "docking": docking_opt,
+                                               "detector": detector_opt})
+        config = EvalConfig(
+            scenes=resolve_scene_names(scenes, root),
+            methods=[m.strip() for m in methods.split(",") if m.strip()],
+            detector=detector, detector_options=slot_opts.pop("detector", {}), component_options=slot_opts,
+            sims=sims, seed=seed, max_moves=max_moves, max_episodes=max_episodes,
+            dataset_root=root, plugins=tuple(plugin), policies=tuple(policy))
+        result = run_and_explain(config, out, workers=workers, ray_address=ray, resume=resume,
+                                 overwrite=overwrite, progress=progress)
         try:  # from here on every episode is saved: a Ctrl-C still gets the summary
-            typer.echo(f"done: {result.done} episodes in {format_duration(result.run_s)} "
+            typer.echo(f"done: {result.done} {plural(result.done, 'episode')} in {format_duration(result.run_s)} "
                        f"({result.episodes_per_s:.2f} episodes/s); wall time {format_duration(result.wall_s)} "
                        f"including {format_duration(result.setup_s)} setup (scenes, components)"
                        + (f"; {result.skipped} were already done" if result.skipped else ""), err=True)
@@ -123,3 +96,35 @@ def register(app: typer.Typer) -> None:
                        + ("; summary written (avskit report rebuilds the figures)"
                           if (out / "summary.md").exists() else ""), err=True)
             raise typer.Exit(130)
+
+
+def run_and_explain(config, out: Path, **kwargs):
+    """:func:`avskit.evaluation.run_eval`; how a run that did not finish ended, as one line
+    (plus the worker's traceback for a bug) and the exit code."""
+    from avskit.evaluation import EpisodeFailed, EvalInterrupted, WorkerCrashed, load_run_info, run_eval
+
+    saved = "the episodes finished before it are saved (--resume continues)"
+    try:
+        return run_eval(config, out, command=["avskit"] + sys.argv[1:], **kwargs)
+    except EvalInterrupted as exc:  # the summary of what is on disk, then one line
+        report_after_interrupt(out)
+        typer.echo(str(exc) + ("; summary written" if (out / "summary.md").exists() else ""), err=True)
+        raise typer.Exit(130)
+    except WorkerCrashed as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(int(ExitCode.INTERNAL))
+    except EpisodeFailed as exc:
+        if exc.worker_traceback.startswith("ComponentError:"):  # checked at the boundary: one line, exit 4
+            typer.echo(f"error: {exc}; {saved}", err=True)
+            raise typer.Exit(int(ExitCode.COMPONENT))
+        typer.echo(exc.worker_traceback.rstrip(), err=True)  # a bug: its traceback, then exit 3
+        typer.echo(f"error: {exc}; {saved}", err=True)
+        raise typer.Exit(int(ExitCode.INTERNAL))
+    except KeyboardInterrupt:  # outside run_eval's own handling (e.g. while it releases its lock)
+        report_after_interrupt(out)
+        runs = load_run_info(out)[0].get("runs") or [{}]
+        finished = runs[-1].get("status") == "finished"
+        typer.echo((f"interrupted after the last episode: all episodes are saved in {out}" if finished
+                    else f"interrupted; rerun with --resume to finish {out}")
+                   + ("; summary written" if (out / "summary.md").exists() else ""), err=True)
+        raise typer.Exit(130)

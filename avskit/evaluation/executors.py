@@ -14,7 +14,7 @@ import traceback
 from collections import deque
 from typing import Any, Iterator
 
-from avskit.errors import AvskitError, MissingExtraError
+from avskit.errors import AvskitError, MissingExtraError, install_command
 from avskit.runtime.threads import keep_freed_memory, limit_threads
 from avskit.evaluation.plan import MethodPlan, Task, register_plugin_modules
 from avskit.evaluation.signals import sigint_blocked
@@ -95,9 +95,8 @@ def init_pool_worker(payload: dict, scene_blobs: dict, threads: int = 1) -> None
     """Build the worker's components; ``threads`` = cores / workers for torch, BLAS and numba.
 
     Without the limit every worker's torch (``tdid``) starts one OpenMP thread per core,
-    and N workers × N spinning threads on N cores ran a tdid evaluation ~10× slower. The
-    same for numba: a worker rendering synthetic frames with a team of one thread per core
-    kept a second thread spinning at ~50 % of a core between frames.
+    so N workers run N × N spinning threads on N cores; numba's renderer team likewise
+    keeps threads spinning between frames.
     """
     global _WORKER
     limit_threads(threads)
@@ -270,7 +269,7 @@ class RayRun:
         try:
             import ray
         except ImportError:
-            raise MissingExtraError('the Ray executor needs the ray extra: pip install "avskit[ray]"') from None
+            raise MissingExtraError(f"the Ray executor needs the ray extra: {install_command('ray')}") from None
         self.ray = ray
         self.started = False
         self.actors: list = []

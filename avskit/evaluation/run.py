@@ -141,44 +141,15 @@ def _check_resume(out: Path, fingerprint: dict, ids: dict[str, str], say) -> tup
 
 def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, overwrite, progress,
                 command, on_result, log) -> EvalResult:
-    from avskit.api import load_scene
-
     t0 = time.perf_counter()
     started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     say = log or (lambda msg: print(msg, file=sys.stderr))
 
-    register_plugin_modules(config.plugins)
-    plans = plan_methods(config)
-    described = {p.label: {"parts": {k: getattr(p.spec, k) for k in PRESET_SLOTS},
-                           "components": p.build().describe()} for p in plans}
-    if config.policies:  # learned policies: one more row each (avskit.evaluation.policies)
-        from avskit.evaluation.policies import plan_policies
-
-        policy_plans = plan_policies(config, {p.label for p in plans})
-        described.update({p.label: p.describe() for p in policy_plans})
-        plans = plans + policy_plans
-    # keyed by Scene.name, the name episode records carry (seeds and resume keys use it)
-    scenes = {}
-    for name in config.scenes:
-        sc = load_scene(name, config.dataset_root)
-        scenes[sc.name] = sc
-    for p in plans:
-        if hasattr(p, "check"):
-            p.check(next(iter(scenes.values())))
+    plans, described, scenes = _plan_run(config)
     tasks = episode_list(scenes, [p.label for p in plans], config.seed, config.max_episodes)
-
-    fingerprint = {
-        "scenes": {n: {"difficulty": s.difficulty or difficulty_from_name(n), "source": s.source,
-                       "poses": s.n, "locations": s.k, "targets": len(s.targets)} for n, s in scenes.items()},
-        "methods": described, "detector": config.detector, "detector_options": config.detector_options,
-        "component_options": config.component_options, "sims": config.sims, "seed": config.seed,
-        "max_moves": config.max_moves, "max_episodes": config.max_episodes,
-        "dataset_root": config.dataset_root, "plugins": list(config.plugins),
-        "episodes": len(tasks),
-    }
+    fingerprint = _fingerprint(config, scenes, described, len(tasks))
     ids = config_ids(fingerprint)
     prepare_output(out, resume, overwrite)  # the configuration is valid: now clear/create
-    run_path = out / RUN_FILE
     ep_path = out / EPISODES_FILE
     run_info: dict = {}
     records: list[dict] = []
@@ -205,8 +176,7 @@ def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, 
         "versions": package_versions(),
         "runs": runs,
     }
-    n_cpu = os.cpu_count() or 1
-    n_workers = max(1, min(workers or n_cpu, max(1, len(todo))))
+    n_workers = max(1, min(workers or os.cpu_count() or 1, max(1, len(todo))))
     this_run = {"started_utc": started, "command": command if command is not None else sys.argv,
                 "backend": "ray" if ray_address else ("inprocess" if n_workers == 1 else "process-pool"),
                 "ray_address": ray_address, "workers": n_workers if not ray_address else workers,
@@ -218,74 +188,131 @@ def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, 
                "plugins": list(config.plugins), "plugin_paths": plugin_paths(config.plugins)}
     if skipped:
         say(f"resume: {skipped} of {len(tasks)} episodes already in {ep_path}, {len(todo)} to run")
+    run = _Execution(out, run_info, this_run, records, ids, t0)
+    run.execute(todo, payload, scenes, [p.label for p in plans], workers=workers, n_workers=n_workers,
+                ray_address=ray_address, progress=progress, on_result=on_result)
+    return EvalResult(out, len(tasks), skipped, run.done, run.wall, records, run.setup_s, run.run_s)
 
-    done = 0
-    status = "finished"
-    t_run = time.perf_counter()
-    setup_s = t_run - t0  # plugins, components, scenes (generated on a cache miss), episode list
-    writer = JsonlWriter(ep_path)
-    runner = None
-    ok = False
-    with interrupt_once() as sigs:  # Ctrl-C / SIGTERM: the first stops the run, later ones wait for run.json
-        try:
-            run_info["runs"].append(this_run)
-            _write_run_json(run_path, run_info)
-            if todo:
-                if ray_address:
-                    runner = RayRun(todo, payload, scenes, workers, ray_address)
-                    this_run["workers"] = runner.workers
-                elif n_workers == 1:
-                    runner = None
-                else:
-                    runner = PoolRun(todo, payload, scenes, n_workers)
-                results = iter(runner) if runner is not None else results_inprocess(todo, payload, scenes)
-                with eval_progress(len(todo), [p.label for p in plans], enabled=progress) as advance:
-                    for res in results:
-                        if res[0] == "error":
-                            m, s, tgt, st = res[1]
-                            raise EpisodeFailed(f"episode failed (method {m}, scene {s}, target {tgt}, start {st}, "
-                                                f"seed {res[3]}): {res[2].splitlines()[0]}", res[2])
-                        line = _with_config_id(res[2], ids[res[1][0]])
-                        writer.write(line)
-                        records.append(json.loads(line))
-                        done += 1
-                        advance(res[1][0], res[3])
-                        if on_result is not None:
-                            on_result(line, res[3])
-            sigs.hold()  # in the body, not the finally: an interrupt from here on waits, it cannot skip run.json
-            ok = True
-        except KeyboardInterrupt:
-            finished = done == len(todo)  # it came after the last episode was written
-            status = "finished" if finished else "interrupted"
-            raise EvalInterrupted(done, ep_path, finished=finished) from None
-        except ResultsError:
-            status = "failed: results not writable"
-            raise
-        except BaseException:
-            status = "failed"
-            raise
-        finally:
-            sigs.hold()  # finalise run.json even under Ctrl-C
-            if runner is not None:
-                try:
-                    runner.close(ok)
-                except Exception:
-                    pass
-            writer.close()
-            now = time.perf_counter()
-            wall, run_s = now - t0, now - t_run
-            this_run.update(status=status, done=done, wall_s=round(wall, 3), setup_s=round(setup_s, 3),
-                            run_s=round(run_s, 3),
-                            episodes_per_s=round(done / run_s, 4) if run_s > 0 else None,
-                            finished_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+
+def _plan_run(config: EvalConfig) -> tuple[list, dict, dict]:
+    """The method (and policy) plans, each one's recorded description, and the scenes keyed
+    by ``Scene.name`` (the name records carry: seeds and resume keys use it)."""
+    from avskit.api import load_scene
+
+    register_plugin_modules(config.plugins)
+    plans = plan_methods(config)
+    described = {p.label: {"parts": {k: getattr(p.spec, k) for k in PRESET_SLOTS},
+                           "components": p.build().describe()} for p in plans}
+    if config.policies:  # learned policies: one more row each (avskit.evaluation.policies)
+        from avskit.evaluation.policies import plan_policies
+
+        policy_plans = plan_policies(config, {p.label for p in plans})
+        described.update({p.label: p.describe() for p in policy_plans})
+        plans = plans + policy_plans
+    scenes = {}
+    for name in config.scenes:
+        sc = load_scene(name, config.dataset_root)
+        scenes[sc.name] = sc
+    for p in plans:
+        if hasattr(p, "check"):
+            p.check(next(iter(scenes.values())))
+    return plans, described, scenes
+
+
+def _fingerprint(config: EvalConfig, scenes: dict, described: dict, n_episodes: int) -> dict:
+    """The configuration recorded in run.json; ``config_ids`` of it tag every record."""
+    return {
+        "scenes": {n: {"difficulty": s.difficulty or difficulty_from_name(n), "source": s.source,
+                       "poses": s.n, "locations": s.k, "targets": len(s.targets)} for n, s in scenes.items()},
+        "methods": described, "detector": config.detector, "detector_options": config.detector_options,
+        "component_options": config.component_options, "sims": config.sims, "seed": config.seed,
+        "max_moves": config.max_moves, "max_episodes": config.max_episodes,
+        "dataset_root": config.dataset_root, "plugins": list(config.plugins),
+        "episodes": n_episodes,
+    }
+
+
+class _Execution:
+    """Runs the episodes left and keeps run.json true: ``running`` while they run, then the
+    final status, counts and times, whatever ends the run (Ctrl-C, SIGTERM, an error)."""
+
+    def __init__(self, out: Path, run_info: dict, this_run: dict, records: list, ids: dict, t0: float):
+        self.out, self.run_info, self.this_run, self.records, self.ids, self.t0 = out, run_info, this_run, records, ids, t0
+        self.done = 0
+        self.wall = self.setup_s = self.run_s = 0.0
+
+    def execute(self, todo, payload, scenes, labels, *, workers, n_workers, ray_address, progress,
+                on_result) -> None:
+        ep_path, run_path = self.out / EPISODES_FILE, self.out / RUN_FILE
+        status = "finished"
+        t_run = time.perf_counter()
+        self.setup_s = t_run - self.t0  # plugins, components, scenes (generated on a cache miss), episode list
+        writer = JsonlWriter(ep_path)
+        runner = None
+        ok = False
+        with interrupt_once() as sigs:  # Ctrl-C / SIGTERM: the first stops the run, later ones wait for run.json
             try:
-                _write_run_json(run_path, run_info)
+                self.run_info["runs"].append(self.this_run)
+                _write_run_json(run_path, self.run_info)
+                if todo:
+                    if ray_address:
+                        runner = RayRun(todo, payload, scenes, workers, ray_address)
+                        self.this_run["workers"] = runner.workers
+                    elif n_workers > 1:
+                        runner = PoolRun(todo, payload, scenes, n_workers)
+                    results = iter(runner) if runner is not None else results_inprocess(todo, payload, scenes)
+                    with eval_progress(len(todo), labels, enabled=progress) as advance:
+                        self._consume(results, writer, advance, on_result)
+                sigs.hold()  # in the body, not the finally: an interrupt from here on waits, it cannot skip run.json
+                ok = True
+            except KeyboardInterrupt:
+                finished = self.done == len(todo)  # it came after the last episode was written
+                status = "finished" if finished else "interrupted"
+                raise EvalInterrupted(self.done, ep_path, finished=finished) from None
             except ResultsError:
-                if ok:
-                    raise
-    if sigs.interrupted and ok:  # Ctrl-C while finishing: the run is complete and recorded
-        raise EvalInterrupted(done, ep_path, finished=True)
-    return EvalResult(out, len(tasks), skipped, done, wall, records, setup_s, run_s)
+                status = "failed: results not writable"
+                raise
+            except BaseException:
+                status = "failed"
+                raise
+            finally:
+                sigs.hold()  # finalise run.json even under Ctrl-C
+                if runner is not None:
+                    try:
+                        runner.close(ok)
+                    except Exception:
+                        pass
+                writer.close()
+                self._finalise(run_path, status, t_run, must_write=ok)
+        if sigs.interrupted and ok:  # Ctrl-C while finishing: the run is complete and recorded
+            raise EvalInterrupted(self.done, ep_path, finished=True)
+
+    def _consume(self, results, writer, advance, on_result) -> None:
+        for res in results:
+            if res[0] == "error":
+                m, s, tgt, st = res[1]
+                raise EpisodeFailed(f"episode failed (method {m}, scene {s}, target {tgt}, start {st}, "
+                                    f"seed {res[3]}): {res[2].splitlines()[0]}", res[2])
+            line = _with_config_id(res[2], self.ids[res[1][0]])
+            writer.write(line)
+            self.records.append(json.loads(line))
+            self.done += 1
+            advance(res[1][0], res[3])
+            if on_result is not None:
+                on_result(line, res[3])
+
+    def _finalise(self, run_path: Path, status: str, t_run: float, must_write: bool) -> None:
+        now = time.perf_counter()
+        self.wall, self.run_s = now - self.t0, now - t_run
+        self.this_run.update(status=status, done=self.done, wall_s=round(self.wall, 3),
+                             setup_s=round(self.setup_s, 3), run_s=round(self.run_s, 3),
+                             episodes_per_s=round(self.done / self.run_s, 4) if self.run_s > 0 else None,
+                             finished_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+        try:
+            _write_run_json(run_path, self.run_info)
+        except ResultsError:
+            if must_write:
+                raise
 
 
 def _with_config_id(line: str, cid: str) -> str:

@@ -1,4 +1,4 @@
-"""Detector calibration files: per-class TP/FP/FN, precision, recall, F1 (DESIGN §4, PD).
+"""Detector calibration files: per-class TP/FP/FN, precision, recall, F1 (docs/design.md §4, PD).
 
 ``avskit detectors calibrate`` writes one; the ``prob`` termination reads F1 from it.
 Schema (JSON)::
@@ -77,7 +77,7 @@ def _finite_unit(value, path, field: str, *, upper: float | None = 1.0) -> float
 
 @dataclass(frozen=True)
 class DetectionModel:
-    """What PD needs to know of a detector for one class (DESIGN §4; plugins' ``prob``).
+    """What PD needs to know of a detector for one class (docs/design.md §4; plugins' ``prob``).
 
     ``recall`` r = P(o = 1, true box | target in view); ``fp_rate`` f = P(o = 1 | target
     not in view) per frame; ``sigma`` the per-axis spread (m) of a true positive's map

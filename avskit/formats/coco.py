@@ -27,7 +27,7 @@ import json
 import math
 from pathlib import Path
 
-from avskit.errors import AvskitError, MissingExtraError
+from avskit.errors import AvskitError, MissingExtraError, install_command
 
 GT_FILE = "ground_truth.json"
 DETECTIONS_FILE = "detections.json"
@@ -40,7 +40,7 @@ def require_pycocotools():
         import pycocotools.coco  # noqa: F401
         import pycocotools.cocoeval  # noqa: F401
     except ImportError:
-        raise MissingExtraError('COCO AP needs pycocotools: pip install "avskit[coco]"') from None
+        raise MissingExtraError(f"COCO AP needs pycocotools: {install_command('coco')}") from None
     import pycocotools
 
     return pycocotools

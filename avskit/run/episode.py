@@ -1,4 +1,4 @@
-"""One episode of Active Visual Search: the step loop of DESIGN §1.
+"""One episode of Active Visual Search: the step loop of docs/design.md §1.
 
 ``run_episode`` alternates detect → terminate? → belief update → plan for at most
 ``max_moves`` moves (exploration and docking together, the AVD protocol), then docks.
@@ -84,7 +84,7 @@ class EpisodeRecord:
 
 def episode_seed(global_seed: int, scene: str, target: int, start: int) -> int:
     """One seed per episode from (global seed, scene, target, start): results do not
-    depend on worker count or order (DESIGN §5)."""
+    depend on worker count or order (docs/design.md §5)."""
     ss = np.random.SeedSequence([int(global_seed) & 0xFFFFFFFF, zlib.crc32(scene.encode()),
                                  int(target) & 0xFFFFFFFF, int(start) & 0xFFFFFFFF])
     return int(ss.generate_state(1, dtype=np.uint32)[0])
@@ -132,7 +132,7 @@ class EpisodeEnv:
         kept = sorted((d for d in raw if d.score >= self.score_threshold), key=lambda d: -d.score)
         fov = self.scene.L[self.pose]
         dets = tuple(self._localised(d) for d in kept)
-        # o = 1 only for a detection localised inside the FOV (DESIGN §1): one seen
+        # o = 1 only for a detection localised inside the FOV (docs/design.md §1): one seen
         # beyond the visibility range cannot be a location of the current view.
         dets = tuple(d for d in dets if d.location >= 0 and fov[d.location])
         return Observation(self.pose, dets, fov)

@@ -37,9 +37,9 @@ def keep_freed_memory() -> bool:
     """Let glibc's malloc keep freed memory for the next allocation instead of returning it
     to the OS (blocks up to 32 MB from the heap, not their own mmap; the heap trimmed only
     above 1 GB free). A tdid worker allocates and frees megabytes of activations for every
-    (frame, target); with glibc's defaults each came back as fresh pages, zeroed by the
-    kernel: 10 % of a worker's time in page faults and a slower user side too (18 % of a
-    worker's CPU time in all, on syn_medium_2). Allocation only, so results do not change.
+    (frame, target); with glibc's defaults each comes back as fresh pages that the kernel
+    must zero (docs/performance.md has the measurement). Allocation only, so results do
+    not change.
     Linux/glibc only (False elsewhere, or when ``AVSKIT_MALLOC=default``)."""
     if os.environ.get("AVSKIT_MALLOC", "") == "default" or not sys.platform.startswith("linux"):
         return False

@@ -1,6 +1,6 @@
 """Localising a detection box with depth: box → map point (x, y) → candidate location.
 
-Shared by every image detector (DESIGN §1, "localise box with depth"). Steps:
+Shared by every image detector (docs/design.md §1, "localise box with depth"). Steps:
 
 1. the box (Scene camera pixels, full resolution) is scaled to the depth frame's size;
 2. the depth pixels of the box's central part (``central`` fraction of its width and
@@ -27,7 +27,7 @@ import numpy as np
 from avskit.scene.projection import backproject
 from avskit.scene.model import Camera, Scene
 
-#: depth beyond this is an artefact in AVD (AVD-FORMAT.md: "values beyond ~7–9 m")
+#: depth beyond this is an artefact in AVD (docs/design.md §8: "values beyond ~7–9 m")
 MAX_RANGE_M = 7.0
 #: fraction of the box (each side) whose depth pixels are used
 CENTRAL = 0.5

@@ -1,4 +1,4 @@
-"""The Scene: the contract between scene loaders and everything that plans (DESIGN §2).
+"""The Scene: the contract between scene loaders and everything that plans (docs/design.md §2).
 
 Coordinates: the floor is the x–y plane (metres), z points up; a pose is (x, y, θ) with
 θ = heading in radians, counter-clockwise from +x. AVD's world frame (y vertical, floor
@@ -82,7 +82,7 @@ class Camera:
                       self.mount_height)
 
 
-#: AVD's factory calibration at 1920×1080 (AVD-FORMAT.md).
+#: AVD's factory calibration at 1920×1080 (docs/design.md §8).
 AVD_CAMERA = Camera(1920, 1080, 1070.0, 1069.126, 927.269, 545.76, 1.0)
 
 
@@ -124,7 +124,7 @@ class FrameSource(Protocol):
 
 @dataclass
 class Scene:
-    """Everything an episode needs, as arrays (DESIGN §2).
+    """Everything an episode needs, as arrays (docs/design.md §2).
 
     * ``poses`` (n, 3) float: x, y, θ.
     * ``next_pose`` (n, A) int32: pose after action a, −1 where impossible; columns follow

@@ -1,4 +1,4 @@
-"""POMCP planner (Silver & Veness 2010) specialised to Active Visual Search (DESIGN §4).
+"""POMCP planner (Silver & Veness 2010) specialised to Active Visual Search (docs/design.md §4).
 
 State = (agent pose, target location j); the pose is known at the root, so a root
 particle is a location index. A simulated step moves the pose along the pose graph; the
@@ -7,7 +7,7 @@ otherwise the step costs ``move_cost`` (or the revisit penalty when the new pose
 already visited). The search itself is the numba kernel in :mod:`.kernel`, imported
 lazily so that listing plugins or ``avskit --help`` does not import numba.
 
-The constants follow the authors' released C++ planner (DESIGN §4). Every way in which
+The constants follow the authors' released C++ planner (docs/design.md §4). Every way in which
 the **default** differs from the authors' planner, each an option:
 
 * ``revisit_in_simulation=True``: poses entered earlier in the same simulation count as
@@ -39,7 +39,7 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class POMCPOptions:
-    """POMCP constants; defaults are the authors' C++ planner's (DESIGN §4)."""
+    """POMCP constants; defaults are the authors' C++ planner's (docs/design.md §4)."""
 
     n_sims: int = field(default=1024, metadata={"help": "simulations per real decision (2^10)"})
     max_depth: int = field(default=300, metadata={"help": "horizon of a simulation, tree and rollout steps together"})

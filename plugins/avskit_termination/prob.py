@@ -1,4 +1,4 @@
-"""``prob``: probabilistic detection PD (paper §3.3.2, Eqs. 1–2; DESIGN §4).
+"""``prob``: probabilistic detection PD (paper §3.3.2, Eqs. 1–2; docs/design.md §4).
 
 PD keeps a distribution R over the k candidate locations, multiplies it at every real
 step by a likelihood vector D of the current observation only, and ends exploration
@@ -68,7 +68,7 @@ and 185 moves (docs/reproduction.md).
 ``paper`` is the paper's literal rule as printed: detected → ``d_j = 0`` outside the FOV
 and N(x_j; μ, σ²I) inside; not detected → ``d_j = F1`` inside the FOV and ``1 − F1``
 outside (so for F1 > 0.5 a miss makes the view *more* likely, and with F1 = 1 it rules
-out everything outside the view; DESIGN §4); exit at τ = c/k. ``floor`` is avskit 0.1's
+out everything outside the view; docs/design.md §4); exit at τ = c/k. ``floor`` is a floored
 rule: ``d_j = max(N, ε)`` (floor ε also outside) when detected, ``max(1 − F1, ε)`` in
 view and 1 outside when not; exit at τ = c/k. Both read F1 from the calibration (or the
 detector's ``default_f1``). An all-zero product (possible with ``paper``, or with a
@@ -102,7 +102,7 @@ class ProbTermination(TerminationRule):
     class Options:
         """Options of ``prob`` (module docstring)."""
 
-        model: str = field(default="derived", metadata={"help": "likelihood model: derived (from calibration), paper (literal F1 rule), floor (avskit 0.1)"})
+        model: str = field(default="derived", metadata={"help": "likelihood model: derived (from calibration), paper (literal F1 rule), floor (floored F1 rule)"})
         calibration: str | None = field(default=None, metadata={"help": "calibration JSON (``avskit detectors calibrate``); default: the detector's own"})
         confidence: float = field(default=0.999, metadata={"help": "derived: posterior mass near a location in view that ends exploration"})
         merge_radius: float = field(default=0.5, metadata={"help": "derived: radius (m) within which posterior mass counts for one location"})

@@ -13,7 +13,7 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from avskit.errors import MissingExtraError, OptionError
+from avskit.errors import MissingExtraError, OptionError, install_command
 from avskit.interfaces import Detection, Detector
 
 from ..views import ViewCache
@@ -23,7 +23,7 @@ WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 DEFAULT_CHECKPOINT = WEIGHTS_DIR / "tdid_small.pt"
 DEFAULT_CALIBRATION = WEIGHTS_DIR / "tdid_small.calibration.json"
 
-INSTALL_HINT = 'pip install "avskit[tdid]"'
+INSTALL_HINT = install_command("tdid")
 
 
 def _shipped_f1() -> float | None:

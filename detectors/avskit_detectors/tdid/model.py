@@ -1,6 +1,6 @@
 """The TDID network (Ammirato et al. 2018) in PyTorch; imported only when ``tdid`` is used.
 
-Architecture (AVD-FORMAT.md, "TDID"): one backbone for the scene image and the target
+Architecture (docs/design.md §8, "TDID"): one backbone for the scene image and the target
 views; each view's feature map is global-max-pooled to a vector; a correlation branch
 (depthwise 1×1 product of the scene features with each target vector → concatenate →
 3×3 conv + ReLU) and a difference branch (scene − target → concatenate → 3×3 conv +

@@ -270,9 +270,8 @@ def initial_model(cfg: dict, init: TDID | None = None) -> TDID:
     """A network with config ``cfg`` and, if given, the weights of ``init``.
 
     ``cfg`` may change what no weight's shape depends on (input width, view size, target
-    grid): the fine-tuned network is saved, and run, with ``cfg``. (Before, it kept the
-    initial checkpoint's config, so a network fine-tuned at 480 px was saved as, and run
-    at, 320 px.) ValueError if the weights do not fit."""
+    grid): the fine-tuned network is saved, and run, with ``cfg``, not with the initial
+    checkpoint's config. ValueError if the weights do not fit."""
     model = TDID(cfg)
     if init is not None:
         try:
