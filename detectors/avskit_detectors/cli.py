@@ -1,6 +1,7 @@
-"""``avskit detectors train tdid``: the TDID training command, added to the core's
-``avskit detectors`` group through the ``register_commands`` hook (the core imports no
-built-in plugin). torch is imported when the command runs, not when the CLI starts.
+"""``avskit detectors train tdid`` (the TDID training command) and ``avskit detectors
+export`` (any detector's outputs to files the ``precomputed`` detector reads), added to
+the core's ``avskit detectors`` group through the ``register_commands`` hook (the core
+imports no built-in plugin). torch is imported when a command runs, not when the CLI starts.
 """
 from __future__ import annotations
 
@@ -14,10 +15,40 @@ from avskit.errors import AvskitError
 
 
 def register(cli: typer.Typer) -> None:
-    """Add ``train`` to ``avskit detectors``."""
+    """Add ``train`` and ``export`` to ``avskit detectors``."""
     from avskit.cli import command_group
 
     command_group("detectors").command("train")(train)
+    command_group("detectors").command("export")(export)
+
+
+def export(
+    detector: str = typer.Option(..., "--detector", "-d", help="Detector name (gt, sim, template, tdid, ...)."),
+    option: List[str] = typer.Option([], "--option", "-o", "--detector-opt", help="Detector option NAME=VALUE (repeatable)."),
+    scenes: List[str] = typer.Option(..., "--scenes", "-s", help="Scene names, comma-separated or repeated."),
+    out: str = typer.Option(..., "--out", help="Folder for the per-scene files <scene>.json."),
+    workers: int = typer.Option(1, "--workers", "-j", min=1, help="Worker processes (spawn); 1 = in this process."),
+    chunk: int = typer.Option(64, min=1, help="Frames per checkpoint of a scene's side file (.<scene>.partial.jsonl)."),
+    seed: int = typer.Option(0, help="Seed of the detector's rng per (scene, target)."),
+    dataset_root: Optional[str] = typer.Option(None, help="AVD dataset root (for AVD scene names)."),
+    progress: bool = typer.Option(True, "--progress/--no-progress", help="Progress on stderr (a bar on a terminal, else lines)."),
+) -> None:
+    """Run a detector over every frame and target of scenes and write its detections, one
+    file per scene, for --detector precomputed --detector-opt file=OUT. Resumable: rerun the
+    same command after a kill (finished scenes are skipped, a scene's finished chunks kept)."""
+    from avskit.registry import parse_option_pairs
+
+    from .export import export_detections
+
+    console = stderr_console()
+    names = scene_names(scenes, dataset_root)
+    res = export_detections(detector, parse_option_pairs(option), names, out, workers=workers,
+                            dataset_root=dataset_root, seed=seed, chunk=chunk, progress=progress,
+                            log=lambda m: console.print(m, highlight=False))
+    for p in res["written"]:
+        console.print(f"wrote {p}", highlight=False)
+    console.print(f"{res['frames']} frames in {res['seconds']:.1f}s; detections in {out} "
+                  f"(--detector precomputed --detector-opt file={out})", highlight=False)
 
 
 def train(

@@ -1,8 +1,9 @@
-"""Entry point of the built-in detectors (``gt``, ``sim``, ``template``, ``tdid``).
+"""Entry point of the built-in detectors (``gt``, ``sim``, ``template``, ``tdid``, ``precomputed``).
 
 Only the detector classes are imported here; OpenCV and torch are imported when a
 detector is created or run, so listing plugins stays instant. ``avskit detectors train tdid``
-comes from here too (:mod:`.cli`).
+and ``avskit detectors export``
+come from here too (:mod:`.cli`).
 """
 from avskit.hookspecs import hookimpl
 
@@ -10,6 +11,7 @@ from avskit.hookspecs import hookimpl
 @hookimpl
 def register_detectors(register):
     from .gt import GTDetector
+    from .precomputed import PrecomputedDetector
     from .sim import SimDetector
     from .tdid import TDIDDetector
     from .template import TemplateDetector
@@ -18,6 +20,7 @@ def register_detectors(register):
     register(SimDetector)
     register(TemplateDetector)
     register(TDIDDetector)
+    register(PrecomputedDetector)
 
 
 @hookimpl
