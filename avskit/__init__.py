@@ -1,16 +1,47 @@
 """avskit: Active Visual Search with POMCP (POMP-BE-PD and its ablations).
 
-Public API: :func:`load_scene`, :func:`create_component`, :func:`build_components`, :func:`run_episode`,
-:func:`summarise`; the data model in :mod:`avskit.scene`; the plugin interfaces in
-:mod:`avskit.interfaces` and :mod:`avskit.hookspecs`.
+Public API: :func:`load_scene`, :func:`create_component`, :func:`build_components`,
+:func:`run_episode`, :func:`summarise`, :func:`episode_seed` and the records
+:class:`Components` and :class:`EpisodeRecord`, loaded on first use (``import avskit`` is
+instant). The data model is :mod:`avskit.scene`; the plugin contract is
+:mod:`avskit.interfaces`, :mod:`avskit.hookspecs`, :mod:`avskit.registry` and
+:mod:`avskit.options`.
+
+The package's layers, each importing only the ones before it (``tests/contract/test_layout.py``
+checks it)::
+
+    errors, runtime  →  scene  →  interfaces, hookspecs, registry, options (the contract)
+      →  formats  →  run  →  results  →  api  →  evaluation, gym  →  cli
+
+``runtime``: cache paths, thread limits, atomic files; ``scene``: the Scene model, pose graph,
+floor map, visibility, localisation; ``formats``: AVDB, COCO, calibration and episode-record
+files; ``run``: the episode runner, its boundary checks, the method presets, calibration
+measuring; ``results``: metrics, tables, figures, episode pictures, AVDB scoring; ``api``:
+scenes and components by name; ``evaluation``: ``avskit eval``; ``gym``: the Gymnasium
+environment; ``cli``: the command line (the only layer that imports typer or rich at module
+level).
 """
 from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from avskit.api import build_components, create_component, load_scene
-from avskit.run.episode import Components, EpisodeRecord, episode_seed, run_episode
-from avskit.results.metrics import summarise
+#: public name → the module that defines it
+_API = {
+    "load_scene": "avskit.api", "create_component": "avskit.api", "build_components": "avskit.api",
+    "run_episode": "avskit.run.episode", "episode_seed": "avskit.run.episode",
+    "Components": "avskit.run.episode", "EpisodeRecord": "avskit.run.episode",
+    "summarise": "avskit.results.metrics",
+}
 
-__all__ = ["__version__", "load_scene", "create_component", "build_components", "run_episode", "summarise",
-           "Components", "EpisodeRecord", "episode_seed"]
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name: str):
+    module = _API.get(name)
+    if module is None:
+        raise AttributeError(f"module 'avskit' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import math
 import numbers
 import os
 import types
@@ -188,13 +189,44 @@ def parse_options(cls: type, values: dict[str, Any], labels: Mapping[str, str] |
         if unknown[0] in labels:
             what = f"{what} (option {unknown[0]!r})"
         raise OptionError(f"unknown option {what} for {who}; its options: {known}.{hint}")
-    kwargs = {k: check_option(v, hints.get(k, str), f"{cls.name}.{k}"
-                              + (f" ({labels[k]})" if k in labels else ""))
-              for k, v in values.items()}
+    kwargs = {}
+    for k, v in values.items():
+        label = f"{cls.name}.{k}" + (f" ({labels[k]})" if k in labels else "")
+        kwargs[k] = check_bounds(check_option(v, hints.get(k, str), label), fields[k].metadata, label)
     try:
         return opt_cls(**kwargs)
     except (TypeError, ValueError) as exc:
         raise OptionError(f"bad options for {who}: {exc}") from None
+
+
+#: the largest integer option value (numba kernels take int64)
+INT_LIMIT = 2 ** 62
+
+
+def check_bounds(value: Any, metadata: Mapping[str, Any], label: str) -> Any:
+    """``value``, or :class:`OptionError` when it is out of the option's range.
+
+    Every float option must be finite (``metadata={"finite": False}`` allows ±inf, never
+    NaN) and every int within ±2^62; ``metadata`` may add ``"min"`` and ``"max"`` (inclusive)
+    for numbers and for each item of a tuple or list of numbers.
+    """
+    if isinstance(value, (tuple, list)):
+        for v in value:
+            check_bounds(v, metadata, label)
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return value
+    if isinstance(value, float) and not math.isfinite(value):
+        if math.isnan(value) or metadata.get("finite", True):
+            raise OptionError(f"option {label} must be a finite number, got {value}")
+    if isinstance(value, int) and abs(value) > INT_LIMIT:
+        raise OptionError(f"option {label} is out of range, got {value}")
+    lo, hi = metadata.get("min"), metadata.get("max")
+    if lo is not None and value < lo:
+        raise OptionError(f"option {label} must be ≥ {lo}, got {value}")
+    if hi is not None and value > hi:
+        raise OptionError(f"option {label} must be ≤ {hi}, got {value}")
+    return value
 
 
 def parse_option_pairs(pairs: list[str] | None) -> dict[str, str]:

@@ -21,7 +21,7 @@ app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_
                   rich_markup_mode=None, help="Train and calibrate detectors.")
 
 
-@app.command()
+@app.command(short_help="Measure a detector's precision, recall and PD model.")
 def calibrate(
     detector: str = typer.Option(..., "--detector", "-d", help="Detector name (gt, sim, template, tdid, ...)."),
     option: List[str] = typer.Option([], "--option", "-o", "--detector-opt", help="Detector option NAME=VALUE (repeatable)."),

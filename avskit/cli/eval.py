@@ -22,7 +22,7 @@ DEFAULT_METHODS = "pomp,pomp-be,pomp-pd,pomp-be-pd,random"
 def register(app: typer.Typer) -> None:
     """Add ``eval`` to the main app."""
 
-    @app.command("eval")
+    @app.command("eval", short_help="Benchmark methods on scenes (every target and start).")
     def eval_cmd(
         out: Path = typer.Option(..., "--out", help="Output directory (episodes.jsonl, run.json, summary.md/.csv)."),
         scenes: str = typer.Option("benchmark", "--scenes",

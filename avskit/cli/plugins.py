@@ -22,7 +22,7 @@ STATUS_WORDS = {"loaded": "ok", "empty": "registered nothing", "blocked": "block
 
 def register(app: typer.Typer) -> None:
     """Add ``plugins`` to the main app."""
-    app.command("plugins")(plugins)
+    app.command("plugins", short_help="List components and plugins; NAME: one's options.")(plugins)
 
 
 def plugins(

@@ -17,7 +17,7 @@ from avskit.errors import AvskitError
 def register(app: typer.Typer) -> None:
     """Add ``report`` to the main app."""
 
-    @app.command("report")
+    @app.command("report", short_help="Rebuild an eval folder's tables and figures.")
     def report_cmd(
         outdir: Path = typer.Argument(..., help="An eval output directory (with episodes.jsonl)."),
         plots: bool = typer.Option(True, "--plots/--no-plots", help="Rebuild the figures too."),

@@ -1,13 +1,10 @@
-"""The ``avskit`` command line (Typer + rich): a thin layer over :mod:`avskit.api`.
+"""The ``avskit`` Typer app: the top-level group, its error handling and its commands.
 
-Exit codes (:class:`avskit.errors.ExitCode`): user errors (:class:`AvskitError`) print
-one line on stderr and exit 2; a plugin component that raises or breaks its contract
-(:class:`ComponentError`) prints one line naming it and exits 4; Ctrl-C exits 130;
-anything else is a bug in avskit (exit 3, with a traceback).
-
-Plugins add commands through the ``register_commands(cli)`` hook (see
-:mod:`avskit.hookspecs`); :func:`command_group` gives them an existing group such as
-``detectors`` or ``scenes``.
+Exit codes (:class:`avskit.errors.ExitCode`): user errors (:class:`AvskitError`, a bad
+flag or value, a file-system error the user can fix) print one line on stderr and exit 2;
+a plugin component that raises or breaks its contract (:class:`ComponentError`) prints
+one line naming it and exits 4; Ctrl-C exits 130; anything else is a bug in avskit
+(exit 3, with a traceback).
 """
 from __future__ import annotations
 
@@ -27,8 +24,35 @@ def _is_cli_exception(exc: BaseException) -> bool:
     return isinstance(exc, (typer.Exit, typer.Abort)) or type(exc).__module__.startswith(("typer", "click"))
 
 
+#: Typer's own usage-error classes (public only through their subclass BadParameter)
+UsageError = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "UsageError")
+ClickException = next(c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
+
+
 class AvskitGroup(TyperGroup):
     """Top-level group that maps errors from any subcommand to one line and an exit code."""
+
+    def main(self, args=None, prog_name=None, complete_var=None, standalone_mode=True, **extra):
+        """A usage error (unknown flag, a value out of range, a missing argument) is one line
+        ``error: ...`` and exit 2, like every other user error."""
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        try:
+            rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
+        except UsageError as exc:
+            if type(exc).__name__ == "NoArgsIsHelpError":  # ``avskit`` or ``avskit scenes`` alone: the help
+                exc.show()
+                sys.exit(0)
+            where = f" (see {exc.ctx.command_path} --help)" if exc.ctx is not None else ""
+            typer.echo(f"error: {exc.format_message()}{where}", err=True)
+            sys.exit(int(ExitCode.USAGE))
+        except ClickException as exc:
+            exc.show()
+            sys.exit(exc.exit_code)
+        except typer.Abort:
+            typer.echo("aborted", err=True)
+            sys.exit(1)
+        sys.exit(rv if isinstance(rv, int) else 0)
 
     def invoke(self, ctx: typer.Context):
         try:
@@ -70,6 +94,21 @@ app = typer.Typer(cls=AvskitGroup, no_args_is_help=True, add_completion=False,
                   help="Active Visual Search with POMCP: run POMP-BE-PD and its ablations, "
                        "evaluate, and plug in your own components.")
 
+
+def _version(value: bool) -> None:
+    if value:
+        from avskit import __version__
+
+        typer.echo(f"avskit {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                       help="Print avskit's version and exit.")) -> None:
+    """Active Visual Search with POMCP: run POMP-BE-PD and its ablations, evaluate, and plug
+    in your own components."""
+
 _GROUPS: dict[str, typer.Typer] = {}
 
 
@@ -108,16 +147,3 @@ def _plugin_commands() -> None:
 
 
 _plugin_commands()
-
-
-def main() -> None:
-    """Console-script entry point (this process is ours: its allocator keeps freed memory,
-    as eval workers' do, :mod:`avskit.runtime.threads`)."""
-    from avskit.runtime.threads import keep_freed_memory
-
-    keep_freed_memory()
-    app()
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

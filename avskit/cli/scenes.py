@@ -33,7 +33,7 @@ def _cell(v) -> str:
     return str(v)
 
 
-@app.command("list")
+@app.command("list", short_help="The scenes of every scene source.")
 def list_scenes(
     dataset_root: Optional[Path] = typer.Option(None, "--dataset-root", help="AVD dataset root (one folder per scene)."),
     as_json: bool = typer.Option(False, "--json", help="One JSON list on stdout instead of a table."),

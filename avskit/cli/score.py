@@ -16,9 +16,9 @@ from avskit.results.metrics import format_mean_se
 def register(app: typer.Typer) -> None:
     """Add ``score`` to the main app."""
 
-    @app.command("score")
+    @app.command("score", short_help="Score an AVDB submission (SR, APL, SPL).")
     def score_cmd(
-        paths: Path = typer.Argument(..., help="Submission JSON: {scene: {target id: {start image: [action ids]}}}."),
+        paths: Path = typer.Argument(..., metavar="SUBMISSION.json", help="Submission JSON: {scene: {target id: {start image: [action ids]}}}."),
         dataset_root: Optional[Path] = typer.Option(None, "--dataset-root",
                                                     help="Dataset root holding the scene folders (annotations.json, "
                                                          "AVDB/). Without it, scene names are avskit's built-in scenes."),

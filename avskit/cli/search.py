@@ -7,13 +7,13 @@ from typing import List, Optional
 
 import typer
 
-from avskit.cli.common import OPT_HELP, component_options
+from avskit.cli.common import OPT_HELP, component_options, plural
 from avskit.errors import AvskitError, ComponentError
 
 
 def register(app: typer.Typer) -> None:
     """Add ``search`` to the main app."""
-    app.command("search")(search)
+    app.command("search", short_help="Run episodes of one method on one scene.")(search)
 
 
 def _episode_list(scene, target: Optional[str], start: Optional[str], episodes: int, seed: int):
@@ -150,7 +150,7 @@ def _print_summary(label, scene_name, detector, s, console, partial: bool = Fals
 
     from avskit.results.metrics import format_mean_se as fmt
 
-    done = f"{s.n} episodes" + (" finished before the error" if partial else "")
+    done = f"{s.n} {plural(s.n, 'episode')}" + (" finished before the error" if partial else "")
     table = Table(title=f"{label} on {scene_name} (detector {detector}, {done})")
     for col in ("SR ↑", "APL ↓", "SPL ↑", "errors (loc/dock/other)"):
         table.add_column(col, justify="right")

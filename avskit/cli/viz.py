@@ -13,7 +13,7 @@ from avskit.errors import AvskitError
 def register(app: typer.Typer) -> None:
     """Add ``viz`` to the main app."""
 
-    @app.command("viz")
+    @app.command("viz", short_help="Draw one episode step by step (PNGs and a GIF).")
     def viz_cmd(
         scene: str = typer.Option(..., "--scene", help="Scene name."),
         target: str = typer.Option(..., "--target", help="Target instance id or name."),

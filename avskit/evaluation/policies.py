@@ -28,13 +28,17 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import numbers
 import sys
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-from avskit.errors import AvskitError
+import numpy as np
+
+from avskit.errors import AvskitError, ComponentError
+from avskit.run.checks import show_value
 from avskit.runtime.fileio import to_jsonable
 
 #: env arguments that the evaluation sets, never a policy
@@ -104,10 +108,9 @@ class PolicyRunner:
             p = self.plan
             env = AVSEnv(scene, p.detector, detector_options=p.detector_options or None, max_moves=p.max_moves,
                          eval_seed=p.seed, method=p.label, **p.env_kwargs)
-            act = self.factory(env)
+            act = guarded(p, "its factory", self.factory, env)
             if not callable(act):
-                raise TypeError(f"policy {p.ref}: the factory returned {type(act).__name__}, not a callable "
-                                "act(observation, info)")
+                raise policy_error(p, f"factory returned {show_value(act)}, not a callable act(observation, info)")
             got = self._by_scene[scene.name] = (env, act)
         return got
 
@@ -118,11 +121,42 @@ class PolicyRunner:
         if env.episode_seed != seed:  # the env derives it exactly as episode_list does
             raise RuntimeError(f"episode seed mismatch: env {env.episode_seed}, task {seed}")
         if hasattr(act, "reset"):
-            act.reset()
+            guarded(self.plan, "act.reset()", act.reset)
+        n_actions = int(env.action_space.n)
         while True:
-            obs, _, terminated, truncated, info = env.step(act(obs, info))
+            action = check_action(self.plan, guarded(self.plan, "act()", act, obs, info), n_actions)
+            obs, _, terminated, truncated, info = env.step(action)
             if terminated or truncated:
                 return info["record"]
+
+
+def policy_error(plan: PolicyPlan, problem: str) -> ComponentError:
+    """The one-line error of a policy that broke the protocol (exit 4, like a component)."""
+    return ComponentError("policy", plan.label, plan.ref, problem)
+
+
+def guarded(plan: PolicyPlan, what: str, fn: Callable, *args):
+    """``fn(*args)``; anything it raises (``SystemExit`` included) becomes a ComponentError."""
+    try:
+        return fn(*args)
+    except (KeyboardInterrupt, ComponentError, AvskitError):
+        raise
+    except BaseException as exc:
+        raise policy_error(plan, f"raised {type(exc).__name__} in {what}: {exc}") from None
+
+
+def check_action(plan: PolicyPlan, action: Any, n_actions: int) -> int:
+    """An action index 0..n_actions−1 (Python or numpy integer, or a one-element integer
+    array, as Stable-Baselines3's ``predict`` returns); ComponentError for anything else."""
+    value = action
+    if isinstance(value, np.ndarray) and value.size == 1 and np.issubdtype(value.dtype, np.integer):
+        value = value.reshape(-1)[0]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (numbers.Integral, np.integer)):
+        raise policy_error(plan, f"returned {show_value(action)} from act(); expected an action index "
+                                 f"0..{n_actions - 1}")
+    if not 0 <= int(value) < n_actions:
+        raise policy_error(plan, f"returned action {int(value)} from act(); the actions are 0..{n_actions - 1}")
+    return int(value)
 
 
 def parse_policy_ref(text: str) -> tuple[str | None, str, str]:
@@ -158,14 +192,19 @@ def load_factory(ref: str, sys_path: tuple[str, ...] = ()) -> Callable:
             sys.modules[mod_name] = mod
             try:
                 spec.loader.exec_module(mod)
-            except ImportError as exc:
+            except (KeyboardInterrupt, AvskitError):
                 del sys.modules[mod_name]
-                raise AvskitError(f"--policy {ref}: cannot import {module}: {exc}") from None
+                raise
+            except BaseException as exc:  # ImportError, SyntaxError, SystemExit, anything the module raises
+                del sys.modules[mod_name]
+                raise ComponentError("policy", name, ref, f"cannot be imported: {type(exc).__name__}: {exc}") from None
     else:
         try:
             mod = importlib.import_module(module)
-        except ImportError as exc:
-            raise AvskitError(f"--policy {ref}: cannot import {module!r}: {exc}") from None
+        except (KeyboardInterrupt, AvskitError):
+            raise
+        except BaseException as exc:
+            raise ComponentError("policy", name, ref, f"cannot be imported: {type(exc).__name__}: {exc}") from None
     factory = getattr(mod, name, None)
     if not callable(factory):
         raise AvskitError(f"--policy {ref}: {module} has no callable {name!r}")

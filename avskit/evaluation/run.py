@@ -291,8 +291,10 @@ class _Execution:
         for res in results:
             if res[0] == "error":
                 m, s, tgt, st = res[1]
+                first = res[2].splitlines()[0]
+                what = first.removeprefix("ComponentError: ")  # names the component already
                 raise EpisodeFailed(f"episode failed (method {m}, scene {s}, target {tgt}, start {st}, "
-                                    f"seed {res[3]}): {res[2].splitlines()[0]}", res[2])
+                                    f"seed {res[3]}): {what}", res[2])
             line = _with_config_id(res[2], self.ids[res[1][0]])
             writer.write(line)
             self.records.append(json.loads(line))

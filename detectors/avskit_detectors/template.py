@@ -52,16 +52,16 @@ class TemplateDetector(Detector):
     class Options:
         """Options of ``template``."""
 
-        work_width: int = field(default=320, metadata={"help": "the frame is resized to this width before matching (pixels)"})
-        min_scale: float = field(default=0.06, metadata={"help": "smallest template height as a fraction of the working frame's height"})
-        max_scale: float = field(default=0.6, metadata={"help": "largest template height as a fraction of the working frame's height"})
-        n_scales: int = field(default=10, metadata={"help": "number of scales (geometric steps between min and max)"})
-        ncc_at_threshold: float = field(default=0.7, metadata={"help": "NCC value mapped to the 0.9 score threshold"})
-        min_ncc: float = field(default=0.4, metadata={"help": "NCC below this is not reported"})
+        work_width: int = field(default=320, metadata={"min": 16, "max": 8192, "help": "the frame is resized to this width before matching (pixels)"})
+        min_scale: float = field(default=0.06, metadata={"min": 0, "max": 1, "help": "smallest template height as a fraction of the working frame's height"})
+        max_scale: float = field(default=0.6, metadata={"min": 0, "max": 1, "help": "largest template height as a fraction of the working frame's height"})
+        n_scales: int = field(default=10, metadata={"min": 1, "max": 100, "help": "number of scales (geometric steps between min and max)"})
+        ncc_at_threshold: float = field(default=0.7, metadata={"min": -1, "max": 1, "help": "NCC value mapped to the 0.9 score threshold"})
+        min_ncc: float = field(default=0.4, metadata={"min": -1, "max": 1, "help": "NCC below this is not reported"})
         mirror: bool = field(default=False, metadata={"help": "also match the mirrored views"})
-        nms_iou: float = field(default=0.3, metadata={"help": "NMS IoU"})
-        max_detections: int = field(default=10, metadata={"help": "at most this many boxes per frame"})
-        min_template_px: int = field(default=6, metadata={"help": "templates smaller than this (pixels, smaller side) are skipped"})
+        nms_iou: float = field(default=0.3, metadata={"min": 0, "max": 1, "help": "NMS IoU"})
+        max_detections: int = field(default=10, metadata={"min": 1, "max": 10000, "help": "at most this many boxes per frame"})
+        min_template_px: int = field(default=6, metadata={"min": 1, "help": "templates smaller than this (pixels, smaller side) are skipped"})
 
     def __init__(self, options=None) -> None:
         super().__init__(options)

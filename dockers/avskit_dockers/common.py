@@ -14,9 +14,9 @@ from .destination import destination_pose
 class DockingOptions:
     """Options of the ``prob`` and ``visual`` docking strategies."""
 
-    facing_tol_deg: float = field(default=15.0, metadata={
+    facing_tol_deg: float = field(default=15.0, metadata={"min": 0, "max": 180, 
         "help": "max angle between the destination's heading and its bearing to the location (degrees)"})
-    min_distance: float = field(default=0.6, metadata={
+    min_distance: float = field(default=0.6, metadata={"min": 0, 
         "help": "preferred minimum distance of the destination pose from the location (m)"})
 
 

@@ -41,21 +41,22 @@ if TYPE_CHECKING:
 class POMCPOptions:
     """POMCP constants; defaults are the authors' C++ planner's (docs/design.md §4)."""
 
-    n_sims: int = field(default=1024, metadata={"help": "simulations per real decision (2^10)"})
-    max_depth: int = field(default=300, metadata={"help": "horizon of a simulation, tree and rollout steps together"})
-    discount: float = field(default=0.97, metadata={"help": "discount factor γ"})
-    ucb_c: float = field(default=1000.0, metadata={"help": "UCB1 exploration constant, scaled to the reward range"})
+    n_sims: int = field(default=1024, metadata={"min": 1, "max": 16777216, "help": "simulations per real decision (2^10)"})
+    max_depth: int = field(default=300, metadata={"min": 1, "max": 100000, "help": "horizon of a simulation, tree and rollout steps together"})
+    discount: float = field(default=0.97, metadata={"min": 0, "max": 1, "help": "discount factor γ"})
+    ucb_c: float = field(default=1000.0, metadata={"min": 0, "help": "UCB1 exploration constant, scaled to the reward range"})
     found_reward: float = field(default=1000.0, metadata={"help": "reward when the simulated observation is 1 (terminal)"})
     move_cost: float = field(default=-1.0, metadata={"help": "reward of a move to a pose not visited before"})
     revisit_penalty: float = field(default=-10.0, metadata={"help": "reward for entering a pose already visited"})
     revisit_replaces_move_cost: bool = field(default=True, metadata={"help": "True: a revisit earns ``revisit_penalty`` instead of ``move_cost`` (authors); False: ``move_cost + revisit_penalty`` (the shared benchmark problem's convention)"})
     found_adds_move_cost: bool = field(default=False, metadata={"help": "False: the finding step earns only ``found_reward`` (authors); True: plus its move reward"})
-    expand_count: int = field(default=2, metadata={"help": "the o = 0 child of a (node, action) is created on this visit of the pair"})
-    n_particles: int = field(default=1024, metadata={"help": "root particles the belief updaters make (informational: the planner samples the particles it is given)"})
+    expand_count: int = field(default=2, metadata={"min": 1, "help": "the o = 0 child of a (node, action) is created on this visit of the pair"})
+    n_particles: int = field(default=1024, metadata={"min": 1, "help": "root particles the belief updaters make (informational: the planner samples the particles it is given)"})
     revisit_in_simulation: bool = field(default=True, metadata={"help": "count poses entered earlier in the same simulation as visited (our choice; False: only the real trajectory, like the authors)"})
     reuse_tree: bool = field(default=True, metadata={"help": "keep the (a, o) subtree after a real step (authors: False, a fresh tree per decision)"})
     untried_order: str = field(default="index", metadata={"help": "order in which a node's untried actions are taken: \"index\" (forward first) or \"random\" (uniform among the untried, like the authors' planner)"})
-    max_nodes: int = field(default=1 << 16, metadata={"help": "preallocated tree capacity in nodes; the arrays double when a search needs more"})
+    max_nodes: int = field(default=1 << 16, metadata={"min": 2, "max": 268435456, "help": "preallocated tree capacity in nodes; the arrays double when a search needs more"})
+    memory_gb: float = field(default=4.0, metadata={"min": 0.001, "help": "budget for the search tree (GB): a setting whose tree could outgrow it (about n_sims x (76 + 8 x 16) bytes) is refused before the run"})
 
     def __post_init__(self) -> None:
         from avskit.errors import OptionError
@@ -74,6 +75,16 @@ class POMCPOptions:
             raise OptionError(f"pomcp: untried_order must be index or random, got {self.untried_order!r}")
         if self.max_nodes < 2:
             raise OptionError(f"pomcp: max_nodes must be ≥ 2, got {self.max_nodes}")
+        need = self.tree_bytes() / 1e9
+        if need > self.memory_gb:
+            raise OptionError(f"pomcp: n_sims={self.n_sims} would need about {need:.1f} GB of search tree "
+                              f"(budget memory_gb={self.memory_gb:g}); lower n_sims or raise memory_gb")
+
+    def tree_bytes(self) -> int:
+        """A bound on the tree one decision can build: a node per simulation (visit counts,
+        values and children of 4 actions: 76 bytes) and the particles it stores along its
+        path (8 bytes each, 16 on average)."""
+        return self.n_sims * (76 + 8 * 16)
 
     def step_rewards(self) -> np.ndarray:
         """``rewards[2·found + revisit]`` for the four kinds of simulated step."""

@@ -23,8 +23,8 @@ class ExplorationBelief(BeliefUpdater):
     class Options:
         """Particle counts as the authors' planner; ``include_start``: also forget the start FOV."""
 
-        n_particles: int = field(default=1024, metadata={"help": "particles of the initial belief (authors: 1024)"})
-        n_particles_step: int = field(default=512, metadata={"help": "particles after each real step (authors: 512)"})
+        n_particles: int = field(default=1024, metadata={"min": 1, "max": 16777216, "help": "particles of the initial belief (authors: 1024)"})
+        n_particles_step: int = field(default=512, metadata={"min": 1, "max": 16777216, "help": "particles after each real step (authors: 512)"})
         include_start: bool = field(default=True, metadata={"help": "also forget the start pose's FOV (the authors keep it)"})
         particles: str = field(default="uniform", metadata={"help": "\"uniform\" over pp (BE) or \"posterior\" (the termination's calibrated posterior, PD's R, restricted to pp and to the places where a detection landed)"})
 

@@ -50,8 +50,8 @@ class StandardBelief(BeliefUpdater):
     class Options:
         """``n_particles`` at the start, ``n_particles_step`` after each real step (authors: 1024/512)."""
 
-        n_particles: int = field(default=1024, metadata={"help": "particles of the initial belief (authors: 1024)"})
-        n_particles_step: int = field(default=512, metadata={"help": "particles after each real step (authors: 512)"})
+        n_particles: int = field(default=1024, metadata={"min": 1, "max": 16777216, "help": "particles of the initial belief (authors: 1024)"})
+        n_particles_step: int = field(default=512, metadata={"min": 1, "max": 16777216, "help": "particles after each real step (authors: 512)"})
         recovery: str = field(default="history", metadata={"help": "after particle deprivation: \"history\" (consistent with every observation so far) or \"initial\" (uniform over all locations, the paper's POMP)"})
         particles: str = field(default="observations", metadata={"help": "\"observations\" (POMCP: node particles consistent with o) or \"posterior\" (drawn from the termination's calibrated posterior after every step: PD's ``derived`` R; a detection is then evidence, not proof)"})
 

@@ -104,18 +104,18 @@ class ProbTermination(TerminationRule):
 
         model: str = field(default="derived", metadata={"help": "likelihood model: derived (from calibration), paper (literal F1 rule), floor (floored F1 rule)"})
         calibration: str | None = field(default=None, metadata={"help": "calibration JSON (``avskit detectors calibrate``); default: the detector's own"})
-        confidence: float = field(default=0.999, metadata={"help": "derived: posterior mass near a location in view that ends exploration"})
-        merge_radius: float = field(default=0.5, metadata={"help": "derived: radius (m) within which posterior mass counts for one location"})
+        confidence: float = field(default=0.999, metadata={"min": 0, "max": 1, "help": "derived: posterior mass near a location in view that ends exploration"})
+        merge_radius: float = field(default=0.5, metadata={"min": 0, "help": "derived: radius (m) within which posterior mass counts for one location"})
         repeats: str = field(default="sticky", metadata={"help": "derived: repeated false positives: sticky (a repeat detection's FP likelihood is the measured ρ), sticky-both (also a miss near a place that fired: (1 − r)/(1 − ρ)) or independent"})
         scores: bool = field(default=True, metadata={"help": "derived: weigh a detection by its calibrated score likelihood ratio"})
         exit: str = field(default="", metadata={"help": "exit rule: posterior (``confidence``; derived's default) or tau (paper's c/k)"})
-        deadline: int = field(default=150, metadata={"help": "after this many real moves without an exit, exit at the most probable location (so that the move limit is not spent searching; 0 = never)"})
-        c: float = field(default=10.0, metadata={"help": "paper/floor (and exit=tau): threshold constant c of τ = c/k (authors: 10)"})
-        sigma: float | None = field(default=None, metadata={"help": "std (m) of the detection Gaussian; derived: default from the calibration"})
-        epsilon: float = field(default=0.3, metadata={"help": "floor model only: floor ε of D"})
-        recall: float | None = field(default=None, metadata={"help": "override the calibrated recall r for every class"})
-        fp_rate: float | None = field(default=None, metadata={"help": "override the calibrated false-positive rate f per frame for every class"})
-        f1: float | None = field(default=None, metadata={"help": "paper/floor: force one F1 for every class"})
+        deadline: int = field(default=150, metadata={"min": 0, "help": "after this many real moves without an exit, exit at the most probable location (so that the move limit is not spent searching; 0 = never)"})
+        c: float = field(default=10.0, metadata={"min": 0, "help": "paper/floor (and exit=tau): threshold constant c of τ = c/k (authors: 10)"})
+        sigma: float | None = field(default=None, metadata={"min": 0, "help": "std (m) of the detection Gaussian; derived: default from the calibration"})
+        epsilon: float = field(default=0.3, metadata={"min": 0, "max": 1, "help": "floor model only: floor ε of D"})
+        recall: float | None = field(default=None, metadata={"min": 0, "max": 1, "help": "override the calibrated recall r for every class"})
+        fp_rate: float | None = field(default=None, metadata={"min": 0, "max": 1, "help": "override the calibrated false-positive rate f per frame for every class"})
+        f1: float | None = field(default=None, metadata={"min": 0, "max": 1, "help": "paper/floor: force one F1 for every class"})
 
         def __post_init__(self) -> None:
             if self.model not in MODELS:

@@ -65,12 +65,12 @@ class TDIDDetector(Detector):
 
         checkpoint: str = field(default="", metadata={"help": "a .pt checkpoint (from ``avskit detectors train tdid``) or released .h5 weights; \"\" = the shipped small checkpoint; \"random\" = untrained weights"})
         backbone: str = field(default="small", metadata={"help": "backbone for random weights or .h5 files: small | full"})
-        min_score: float = field(default=0.05, metadata={"help": "boxes scoring below this are dropped"})
-        nms_iou: float = field(default=0.3, metadata={"help": "IoU of the final non-maximum suppression"})
-        max_detections: int = field(default=10, metadata={"help": "at most this many boxes per frame"})
-        threads: int = field(default=0, metadata={"help": "threads of torch and of numba's frame renderer (0 = the libraries' defaults); set 1 when several processes share the cores"})
+        min_score: float = field(default=0.05, metadata={"min": 0, "max": 1, "help": "boxes scoring below this are dropped"})
+        nms_iou: float = field(default=0.3, metadata={"min": 0, "max": 1, "help": "IoU of the final non-maximum suppression"})
+        max_detections: int = field(default=10, metadata={"min": 1, "max": 10000, "help": "at most this many boxes per frame"})
+        threads: int = field(default=0, metadata={"min": 0, "max": 1024, "help": "threads of torch and of numba's frame renderer (0 = the libraries' defaults); set 1 when several processes share the cores"})
         cache: bool = field(default=True, metadata={"help": "keep detections in the on-disk cache shared by all processes (tdid/cache.py); results are bit-identical with and without it"})
-        feature_frames: int = field(default=3072, metadata={"help": "frames whose backbone features are kept in memory per process, shared by every tdid detector of the process with the same checkpoint (they do not depend on the target or the method; about 0.6 MB a frame with the small network on 320x180 frames, so up to 1.8 GB: more than the largest benchmark scene's ~2,900 frames, and an evaluation gives each worker whole scenes, so each frame's backbone runs once per worker); 0 = off"})
+        feature_frames: int = field(default=3072, metadata={"min": 0, "max": 1048576, "help": "frames whose backbone features are kept in memory per process, shared by every tdid detector of the process with the same checkpoint (they do not depend on the target or the method; about 0.6 MB a frame with the small network on 320x180 frames, so up to 1.8 GB: more than the largest benchmark scene's ~2,900 frames, and an evaluation gives each worker whole scenes, so each frame's backbone runs once per worker); 0 = off"})
         factored_head: bool = field(default=True, metadata={"help": "compute the detection head as a per-frame part plus a per-target part (the same network up to float rounding, half the work per frame and target; model.py); false = the network's forward pass as trained"})
 
     def __init__(self, options=None) -> None:
