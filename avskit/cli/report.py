@@ -33,11 +33,13 @@ def load_for_report(out: Path, quiet: bool = False) -> tuple[list, dict]:
     """Records of ``out`` (each episode once, only this run's configuration) and run.json;
     says on stderr what was skipped and why, and when run.json is unusable."""
     from avskit.evaluation import config_ids, load_run_info, read_episodes
+    from avskit.formats.records import run_plan
 
     info, problem = load_run_info(out)
     if problem and not quiet:
         typer.echo(f"warning: {problem}; the summary is written without the recorded configuration", err=True)
-    ef = read_episodes(out / "episodes.jsonl", config_ids=config_ids(info.get("config") or {}))
+    ids = info.get("config_ids") or config_ids(info.get("config") or {})
+    ef = read_episodes(out / "episodes.jsonl", config_ids=ids, plan=run_plan(info) if info else None)
     if ef.n_skipped and not quiet:
         typer.echo(f"warning: {ef.describe_skipped()}; {len(ef.records)} episodes counted", err=True)
     return ef.records, info

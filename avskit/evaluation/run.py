@@ -25,9 +25,9 @@ from avskit.evaluation.plan import episode_list, plan_methods, plugin_paths, reg
 from avskit.scene.names import difficulty_from_name
 from avskit.evaluation.progress import eval_progress
 from avskit.evaluation.signals import interrupt_once
-from avskit.formats.records import (CONFIG_FIELD, EPISODES_FILE, FOREIGN, TORN, HOLDER_FILE, LOCK_FILE, RUN_FILE, JsonlWriter,
-                    ResultsError, write_json_atomic, check_writable, load_run_info, prepare_output, read_episodes,
-                    record_key, repair_episodes, writer_lock)
+from avskit.formats.records import (CONFIG_FIELD, EPISODES_FILE, HOLDER_FILE, LOCK_FILE, RUN_FILE, TORN, JsonlWriter,
+                                    ResultsError, check_writable, load_run_info, prepare_output, read_episodes,
+                                    record_key, repair_episodes, run_plan, write_json_atomic, writer_lock)
 
 
 class EvalInterrupted(AvskitError):
@@ -100,43 +100,59 @@ def _remove_if_unused(out: Path) -> None:
         pass
 
 
-def _check_resume(out: Path, fingerprint: dict, ids: dict[str, str], say) -> tuple[dict, list[dict]]:
+def _check_resume(out: Path, fingerprint: dict, ids: dict[str, str], plan: dict, say) -> tuple[dict, list[dict]]:
     """The run.json content and the records to keep when resuming into ``out``.
 
-    Refused (one line, :class:`ResultsError`): a run.json of another configuration, records
-    of another configuration, and a damaged run.json unless every record proves it was made
-    with this configuration. The file is repaired (torn end cut, skipped lines moved to
-    ``episodes.jsonl.removed``) and what was skipped is said.
+    Refused (one line, :class:`ResultsError`): a run.json of another configuration. Every
+    line that cannot be kept — torn, not JSON, a duplicate, a record of another
+    configuration or without a ``config_id``, or of an episode neither this run nor an
+    earlier one in the folder planned — is moved to ``episodes.jsonl.removed`` (a torn end
+    is cut), and what was moved is said. A damaged run.json is rebuilt.
     """
     run_info, problem = load_run_info(out)
     ep_path = out / EPISODES_FILE
-    ef = read_episodes(ep_path, config_ids=ids)
     how = "use another --out, or --overwrite to start again"
-    if run_info.get("config"):
-        probs = fingerprint_conflicts(run_info["config"], fingerprint)
+    old = run_info.get("config") or {}
+    if old:
+        probs = fingerprint_conflicts(old, fingerprint)
         if probs:
             raise ResultsError(f"cannot resume {out}: it was run with another configuration "
                                f"({'; '.join(probs)}); {how}")
-    if ef.count(FOREIGN):
-        raise ResultsError(f"cannot resume {out}: {ef.count(FOREIGN)} record(s) in {ep_path} (first: line "
-                           f"{ef.skipped[FOREIGN][0]}) were made with another configuration; {how}")
-    if problem and ef.records:
-        unproven = [r for r in ef.records if ids.get(r["method"]) is None or CONFIG_FIELD not in r]
-        if unproven:
-            raise ResultsError(f"cannot resume {out}: {problem}, so the configuration of its "
-                               f"{len(ef.records)} records cannot be checked ({len(unproven)} carry no id of "
-                               f"this configuration); restore run.json, or {how}")
-        damaged = out / (RUN_FILE + ".damaged")
-        os.replace(out / RUN_FILE, damaged)
-        say(f"resume: {problem}; every record carries this configuration's id, so run.json is rebuilt "
-            f"(the damaged one is kept as {damaged.name})")
-    elif problem:
-        say(f"resume: {problem}; it is replaced (no records depend on it)")
+    all_ids = {**(run_info.get("config_ids") or {}), **ids}
+    merged = {"config": {"methods": {**old.get("methods", {}), **fingerprint["methods"]},
+                         "scenes": {**old.get("scenes", {}), **fingerprint["scenes"]}},
+              "plan": _merge_plans(run_info.get("plan"), plan)}
+    ef = read_episodes(ep_path, config_ids=all_ids, plan=run_plan(merged))
+    if problem:
+        say(f"resume: {problem}; it is rebuilt" + (f" (the damaged one is kept as {RUN_FILE}.damaged)"
+                                                  if (out / RUN_FILE).exists() else ""))
+        if (out / RUN_FILE).exists():
+            os.replace(out / RUN_FILE, out / (RUN_FILE + ".damaged"))
     if ef.n_skipped:
         repair_episodes(ef)
         moved = ef.n_skipped - ef.count(TORN)
         say(f"resume: {ef.describe_skipped()}" + (f"; moved to {ep_path.name}.removed" if moved else ""))
     return run_info, ef.records
+
+
+def _merge_plans(old, new: dict) -> dict:
+    """The union of two run.json ``plan`` entries (scene → [[target, start], ...])."""
+    out = {sc: [list(p) for p in v] for sc, v in (old or {}).items() if isinstance(v, list)}
+    for sc, pairs in new.items():
+        have = {tuple(p) for p in out.get(sc, [])}
+        out[sc] = out.get(sc, []) + [list(p) for p in pairs if tuple(p) not in have]
+    return out
+
+
+def _plan_pairs(tasks) -> dict:
+    """scene → the (target, start) pairs the tasks run, in order (run.json ``plan``)."""
+    out: dict[str, list] = {}
+    seen: set = set()
+    for t in tasks:
+        if (t.scene, t.target, t.start) not in seen:
+            seen.add((t.scene, t.target, t.start))
+            out.setdefault(t.scene, []).append([t.target, t.start])
+    return out
 
 
 def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, overwrite, progress,
@@ -153,8 +169,10 @@ def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, 
     ep_path = out / EPISODES_FILE
     run_info: dict = {}
     records: list[dict] = []
+    plan = _plan_pairs(tasks)
     if resume:
-        run_info, records = _check_resume(out, fingerprint, ids, say)
+        run_info, records = _check_resume(out, fingerprint, ids, plan, say)
+        plan = _merge_plans(run_info.get("plan"), plan)
         # keep methods/scenes of earlier runs in the recorded configuration
         if run_info.get("config"):
             old = run_info["config"]
@@ -172,6 +190,7 @@ def _run_locked(config: EvalConfig, out: Path, *, workers, ray_address, resume, 
         "avskit_run": 1,
         "config": fingerprint,
         "config_ids": config_ids(fingerprint),
+        "plan": plan,
         "providers": {**run_info.get("providers", {}), **component_providers(plans)},
         "versions": package_versions(),
         "runs": runs,

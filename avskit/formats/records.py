@@ -98,18 +98,55 @@ class EpisodesFile:
 
 
 #: skip reasons (also the words the messages use)
-TORN, NOT_JSON, DUPLICATE, FOREIGN = ("incomplete last line", "not JSON", "duplicate episode",
-                                      "from another configuration")
+TORN, NOT_JSON, DUPLICATE, FOREIGN, NO_ID = ("incomplete last line", "not JSON", "duplicate episode",
+                                             "from another configuration", "record(s) without a config_id")
+NOT_PLANNED = "record(s) of an episode not in the run's plan"
 
 
-def read_episodes(path: Path, config_ids: dict[str, str] | None = None) -> EpisodesFile:
+@dataclass(frozen=True)
+class RunPlan:
+    """The episodes a results folder may hold: methods, scenes and (target, start) pairs per
+    scene (``None``: not recorded, so not checked). Built from run.json by :func:`run_plan`."""
+
+    methods: frozenset | None = None
+    scenes: frozenset | None = None
+    pairs: dict | None = None  # scene → frozenset of (target, start)
+
+    def why_not(self, d: dict) -> str | None:
+        """None if the record ``d`` belongs to the plan, else what does not."""
+        if self.methods is not None and d["method"] not in self.methods:
+            return f"method {d['method']!r}"
+        if self.scenes is not None and d["scene"] not in self.scenes:
+            return f"scene {d['scene']!r}"
+        pairs = (self.pairs or {}).get(d["scene"])
+        if pairs is not None and (d["target"], d["start"]) not in pairs:
+            return f"target {d['target']}, start {d['start']}"
+        return None
+
+
+def run_plan(run_info: dict) -> RunPlan:
+    """The :class:`RunPlan` recorded in run.json (its ``config`` and ``plan``)."""
+    config = run_info.get("config") if isinstance(run_info.get("config"), dict) else {}
+    methods = config.get("methods")
+    scenes = config.get("scenes")
+    plan = run_info.get("plan")
+    pairs = None
+    if isinstance(plan, dict):
+        pairs = {sc: frozenset((int(t), int(st)) for t, st in v) for sc, v in plan.items() if isinstance(v, list)}
+    return RunPlan(frozenset(methods) if isinstance(methods, dict) else None,
+                   frozenset(scenes) if isinstance(scenes, dict) else None, pairs)
+
+
+def read_episodes(path: Path, config_ids: dict[str, str] | None = None,
+                  plan: RunPlan | None = None) -> EpisodesFile:
     """Read ``episodes.jsonl`` line by line, keeping each episode key once.
 
     Skipped (and counted by reason): an incomplete last line, lines that are not JSON
     (binary junk included), records missing a field of :data:`RECORD_FIELDS`, a second
-    record for a key already read, and — with ``config_ids`` (method → the
-    :func:`~.config.config_id` it must carry) — records of those methods made with another
-    configuration. Records without a ``config_id`` (written before it existed) are kept.
+    record for a key already read; with ``config_ids`` (method → the
+    :func:`~avskit.evaluation.config.config_id` its records carry) records without a
+    ``config_id``, of a method not in it, or made with another configuration; with
+    ``plan``, records of an episode the run did not plan.
     """
     path = Path(path)
     out = EpisodesFile(path)
@@ -142,8 +179,15 @@ def read_episodes(path: Path, config_ids: dict[str, str] | None = None) -> Episo
             out.skipped.setdefault(f"record(s) with {why}" if why.startswith("no ") else f"record(s) where {why}",
                                    []).append(lineno)
             continue
-        if config_ids and d["method"] in config_ids and d.get(CONFIG_FIELD, config_ids[d["method"]]) != config_ids[d["method"]]:
-            out.skipped.setdefault(FOREIGN, []).append(lineno)
+        if config_ids:
+            if CONFIG_FIELD not in d:
+                out.skipped.setdefault(NO_ID, []).append(lineno)
+                continue
+            if d[CONFIG_FIELD] != config_ids.get(d["method"], d[CONFIG_FIELD]):
+                out.skipped.setdefault(FOREIGN, []).append(lineno)
+                continue
+        if plan is not None and plan.why_not(d) is not None:
+            out.skipped.setdefault(NOT_PLANNED, []).append(lineno)
             continue
         key = record_key(d)
         if key in seen:
