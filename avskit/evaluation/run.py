@@ -266,6 +266,7 @@ class _Execution:
         status = "finished"
         t_run = time.perf_counter()
         self.setup_s = t_run - self.t0  # plugins, components, scenes (generated on a cache miss), episode list
+        start_size = ep_path.stat().st_size if ep_path.exists() else 0
         writer = JsonlWriter(ep_path)
         runner = None
         ok = False
@@ -285,6 +286,7 @@ class _Execution:
                 sigs.hold()  # in the body, not the finally: an interrupt from here on waits, it cannot skip run.json
                 ok = True
             except KeyboardInterrupt:
+                self.done = _lines_since(ep_path, start_size, self.done)
                 finished = self.done == len(todo)  # it came after the last episode was written
                 status = "finished" if finished else "interrupted"
                 raise EvalInterrupted(self.done, ep_path, finished=finished) from None
@@ -302,6 +304,7 @@ class _Execution:
                     except Exception:
                         pass
                 writer.close()
+                self.done = _lines_since(ep_path, start_size, self.done)  # exact, whenever Ctrl-C came
                 self._finalise(run_path, status, t_run, must_write=ok)
         if sigs.interrupted and ok:  # Ctrl-C while finishing: the run is complete and recorded
             raise EvalInterrupted(self.done, ep_path, finished=True)
@@ -334,6 +337,17 @@ class _Execution:
         except ResultsError:
             if must_write:
                 raise
+
+
+def _lines_since(path: Path, offset: int, fallback: int) -> int:
+    """Complete lines appended to ``path`` after byte ``offset``: the episodes this run saved,
+    counted on disk (an interrupt between a line's write and its count cannot skew it)."""
+    try:
+        with open(path, "rb") as f:
+            f.seek(offset)
+            return f.read().count(b"\n")
+    except OSError:
+        return fallback
 
 
 def _with_config_id(line: str, cid: str) -> str:

@@ -68,34 +68,36 @@ class interrupts_deferred(interrupt_once):
         return False
 
 
+#: what a spawned worker runs before ``multiprocessing``'s own bootstrap: Ctrl-C is the
+#: parent's to handle, and a worker whose parent went away while it was still starting
+#: (the parent interrupted, its pipes and semaphores gone) exits quietly instead of printing
+#: the unpickling traceback of a half-read start-up message
+QUIET_START = ("import signal, sys, pickle; signal.signal(signal.SIGINT, signal.SIG_IGN)\n"
+               "try:\n    {prog}\n"
+               "except (EOFError, OSError, pickle.UnpicklingError):\n    sys.exit(1)\n")
+
+
 @contextmanager
 def sigint_blocked() -> Iterator[None]:
-    """Spawn worker processes inside this block: they start with Ctrl-C ignored.
+    """Spawn worker processes inside this block: they ignore Ctrl-C from their first line
+    and a start-up cut short by the parent's exit is silent (:data:`QUIET_START`).
 
-    A Ctrl-C that reached a spawned worker while it was still importing (before its
-    initializer ignores SIGINT) printed a KeyboardInterrupt traceback from every worker.
-    An ignored signal stays ignored across ``fork``/``exec`` (a blocked one does not: the
-    spawn code clears the mask), so SIGINT is ignored exactly while each worker is forked:
-    ``multiprocessing``'s process launcher is wrapped for the duration of the block. The
-    parent ignores Ctrl-C only for those few milliseconds, not while the workers import.
+    ``multiprocessing``'s process launcher is wrapped for the duration of the block; the
+    parent's own Ctrl-C handling is untouched (a signal arriving while a worker is
+    launched is not lost).
     """
     import multiprocessing.util as mp_util
 
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
     launch = mp_util.spawnv_passfds
 
-    def launch_ignoring_sigint(path, args, passfds):
-        if threading.current_thread() is not threading.main_thread():
-            return launch(path, args, passfds)
-        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
-        try:
-            return launch(path, args, passfds)
-        finally:
-            signal.signal(signal.SIGINT, old)
+    def launch_quietly(path, args, passfds):
+        args = list(args)
+        if "-c" in args:
+            i = args.index("-c") + 1
+            args[i] = QUIET_START.format(prog=args[i])
+        return launch(path, args, passfds)
 
-    mp_util.spawnv_passfds = launch_ignoring_sigint
+    mp_util.spawnv_passfds = launch_quietly
     try:
         yield
     finally:
