@@ -105,15 +105,18 @@ def no_nan(o):
 
 
 def print_overall(table, stream=sys.stderr) -> None:
+    """The average over scenes per method, aligned, at the precision of summary.md."""
     from avskit.results.metrics import format_mean_se
+    from avskit.results.tables import DIGITS
 
-    rows = {r.level: r for r in table.rows if r.level in ("overall",)}
-    overall = rows.get("overall")
+    overall = next((r for r in table.rows if r.level == "overall"), None)
     if overall is None:
         return
-    print("Average over scenes:  method  SR  APL  SPL", file=stream)
-    for m in table.methods:
-        c = overall.cells.get(m)
-        if c is not None:
-            print(f"  {m:<24} SR {format_mean_se(c.sr, c.sr_se, 2):<14} APL {format_mean_se(c.apl, c.apl_se, 1):<14} "
-                  f"SPL {format_mean_se(c.spl, c.spl_se, 2)}", file=stream)
+    rows = [(m, *(format_mean_se(getattr(c, a), getattr(c, a + "_se"), DIGITS) for a in ("sr", "apl", "spl")))
+            for m in table.methods if (c := overall.cells.get(m)) is not None]
+    head = ("method", "SR", "APL", "SPL")
+    widths = [max(len(r[i]) for r in rows + [head]) for i in range(4)]
+    print("Average over scenes:", file=stream)
+    for r in [head] + rows:
+        print("  " + "  ".join(v.ljust(w) if i == 0 else v.rjust(w) for i, (v, w) in enumerate(zip(r, widths))),
+              file=stream)

@@ -100,7 +100,7 @@ def search(
                                            "docking": docking_opt, "detector": detector_opt}, flags)
     from avskit.evaluation.plan import check_input_files
 
-    check_input_files(opts)  # a bad calibration file: one line now, not inside the first episode
+    check_input_files(opts, detector)  # a bad calibration file: one line now, not inside the first episode
     spec, comps = build_components(method, detector=detector, belief=belief, termination=termination,
                                    docking=docking, planner=planner, options=opts, labels=labels)
     sc = load_scene(scene, dataset_root)

@@ -101,19 +101,26 @@ def accepts_option(kind: str, component: str, option: str) -> bool:
     return opts is not None and dataclasses.is_dataclass(opts) and option in {f.name for f in dataclasses.fields(opts)}
 
 
-def check_input_files(options: dict[str, dict[str, Any]]) -> None:
+def check_input_files(options: dict[str, dict[str, Any]], detector: str | None = None) -> None:
     """Validate the input files named in component options before any episode runs.
 
     Components read some files lazily (the ``prob`` termination reads its ``calibration``
     file at each episode's reset), so a bad file would otherwise surface inside the first
-    episode, as a component failure. Raises the loader's one-line :class:`AvskitError`.
+    episode, as a component failure. A calibration measured for another detector than
+    ``detector`` is refused too. Raises the loader's one-line :class:`AvskitError`.
     """
+    from avskit.formats.calibration import load_calibration
+
     for slot_opts in options.values():
         path = (slot_opts or {}).get("calibration")
-        if path:
-            from avskit.formats.calibration import load_f1_table
-
-            load_f1_table(path)
+        if not path:
+            continue
+        calib = load_calibration(path)
+        used = (detector or "").rpartition(":")[2]
+        if calib.detector and used and calib.detector != used:
+            raise AvskitError(f"calibration file {path} was measured for detector {calib.detector!r}, but this run "
+                              f"uses {used!r}: measure one with avskit detectors calibrate --detector {used} "
+                              f"--scenes ... --out calib.json")
 
 
 def plan_methods(config: EvalConfig) -> list[MethodPlan]:
@@ -138,7 +145,7 @@ def plan_methods(config: EvalConfig) -> list[MethodPlan]:
                     used[(slot, opt)] = True
         if config.detector_options:
             options["detector"] = dict(config.detector_options)
-        check_input_files(options)
+        check_input_files(options, config.detector)
         plans.append(MethodPlan(spec.label, spec, config.detector, options))
     if not plans and not config.policies:
         raise AvskitError("no methods given (--methods pomp,pomp-be,pomp-pd,pomp-be-pd,random)")

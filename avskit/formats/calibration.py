@@ -125,6 +125,7 @@ class Calibration:
     f1_table: F1Table
     classes: dict[int, dict]  # per-class "search" statistics (may be empty: version-1 files)
     pooled: dict | None  # pooled "search" statistics
+    detector: str | None = None  # the detector it was measured for
 
     def model(self, instance_id: int) -> DetectionModel:
         """The class's detection model (pooled values where the class has too few frames)."""
@@ -198,6 +199,12 @@ def load_calibration(path: str | Path) -> Calibration:
     data = read_json(path, "calibration file")
     if not isinstance(data, dict) or not isinstance(data.get("classes"), dict):
         raise DatasetError(f"calibration file {path}: expected an object with 'classes' (from `avskit detectors calibrate`)")
+    if data.get("format", FORMAT) != FORMAT:
+        raise DatasetError(f"calibration file {path}: format {data.get('format')!r} is not {FORMAT!r}")
+    version = data.get("version", 1)
+    if not isinstance(version, int) or isinstance(version, bool) or not 1 <= version <= VERSION:
+        raise DatasetError(f"calibration file {path}: version {version!r} is not one this avskit reads "
+                           f"(1..{VERSION}); it was written by a newer avskit, or is not a calibration")
     per_f1: dict[int, float] = {}
     search: dict[int, dict] = {}
     for key, v in data["classes"].items():
@@ -223,7 +230,9 @@ def load_calibration(path: str | Path) -> Calibration:
         for key in ("recall", "fp_rate"):
             if pooled.get(key) is None:
                 raise DatasetError(f"calibration file {path}: search.{key} is missing (no frames of that kind)")
-    return Calibration(str(path), F1Table(per_f1, mean_f1, str(path)), search, pooled)
+    detector = data.get("detector")
+    return Calibration(str(path), F1Table(per_f1, mean_f1, str(path)), search, pooled,
+                       detector if isinstance(detector, str) else None)
 
 #: radius (m) within which a later false positive counts as the same look-alike (the file's
 #: "repeats" statistics are measured with it; PD uses the same radius)

@@ -118,6 +118,7 @@ def error_breakdown(records: Iterable[dict], methods: list[str]) -> dict:
 
 # --------------------------------------------------------------------------- formatting
 def _best(row: Row, attr: str, lower: bool):
+    """The methods with the row's best value of ``attr`` (None with fewer than two values)."""
     vals = [(getattr(c, attr), m) for m, c in row.cells.items() if not math.isnan(getattr(c, attr))]
     if len(vals) < 2:
         return None
@@ -125,7 +126,18 @@ def _best(row: Row, attr: str, lower: bool):
     return {m for v, m in vals if v == best}
 
 
+#: the summary's metrics: attribute, heading, whether higher is better (None: not ranked)
+METRICS = (("sr", "SR ↑ (success rate)", True), ("spl", "SPL ↑ (success weighted by path length)", True),
+           ("apl", "APL (moves over the method's own successful episodes)", None))
+#: at most this many method columns per table (a table stays ≤ 9 columns)
+METHODS_PER_TABLE = 6
+DIGITS = 2
+
+
 def format_markdown(table: Table, run_info: dict | None = None, title: str = "avskit evaluation") -> str:
+    """``summary.md``: one table per metric (rows: scenes by difficulty, the averages; columns:
+    methods), then the failures by type. SR and SPL mark each row's best in bold; APL is not
+    ranked, since each method's APL is over its own successful episodes."""
     cfg = (run_info or {}).get("config") or {}
     lines = [f"# {title}", ""]
     if cfg.get("detector") is not None:
@@ -137,39 +149,18 @@ def format_markdown(table: Table, run_info: dict | None = None, title: str = "av
         lines += ["Configuration: " + ", ".join(bits) + " (full configuration in `run.json`).", ""]
     n_total = sum(v["n"] for v in table.errors.values())
     per_method = ", ".join(f"{m}: {table.errors[m]['n']}" for m in table.methods)
-    lines += [f"Episodes: {n_total} ({per_method}).", "",
-              "## SR ↑ / APL ↓ / SPL ↑ (mean ± standard error)", "",
-              "Avg. = mean over the scenes of a difficulty; Average = mean over all scenes (the "
-              "paper's convention); standard errors of averages propagated from the scenes'. "
-              "APL counts moves over successful episodes. Best value per row in bold.", ""]
-    head = ["Difficulty", "Scene", "N"]
-    for m in table.methods:
-        head += [f"{m} SR", f"{m} APL", f"{m} SPL"]
-    lines.append("| " + " | ".join(head) + " |")
-    lines.append("|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2)) + "|")
-    for row in table.rows:
-        ns = sorted({c.n for c in row.cells.values()})
-        n = str(ns[0]) if len(ns) == 1 else "/".join(str(row.cells[m].n) if m in row.cells else "0"
-                                                     for m in table.methods)
-        best = {a: _best(row, a, a == "apl") for a in ("sr", "apl", "spl")}
-        if row.level == "scene":
-            cells = [row.difficulty, row.scene, n]
-        elif row.level == "difficulty":
-            cells = [row.difficulty, "**Avg.**", n]
-        else:
-            cells = [f"**{row.scene}**", "", n]
-        for m in table.methods:
-            c = row.cells.get(m)
-            if c is None:
-                cells += ["–"] * 3
-                continue
-            for a, digits in (("sr", 2), ("apl", 2), ("spl", 2)):
-                txt = format_mean_se(getattr(c, a), getattr(c, a + "_se"), digits)
-                if best[a] and m in best[a] and txt != "–":
-                    txt = f"**{txt}**"
-                cells.append(txt)
-        lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "## Failures by type (count, % of the method's episodes)", "",
+    lines += [f"Episodes: {n_total} ({per_method}). Mean ± standard error; a difficulty's average is the mean "
+              "over its scenes, the overall average the mean over all scenes (the paper's convention), with "
+              "standard errors propagated from the scenes'; the pooled row treats all episodes as one sample.", ""]
+    n_scenes = sum(1 for r in table.rows if r.level == "scene")
+    # an average of one scene repeats that scene's row: left out
+    rows = [r for r in table.rows if not (r.level == "difficulty" and _n_scenes(table, r.difficulty) < 2)
+            and not (r.level in ("overall", "pooled") and n_scenes < 2)]
+    for attr, heading, higher in METRICS:
+        lines += [f"## {heading}", ""]
+        for i in range(0, len(table.methods), METHODS_PER_TABLE):
+            lines += _metric_table(rows, table.methods[i:i + METHODS_PER_TABLE], attr, higher) + [""]
+    lines += ["## Failures by type (count, % of the method's episodes)", "",
               "localisation: exploration ended with the target not in view; docking: the target "
               "was in view at exit but the destination was not reached; other: step limit before "
               "any exit, or an illegal move.", "",
@@ -181,6 +172,31 @@ def format_markdown(table: Table, run_info: dict | None = None, title: str = "av
         lines.append(f"| {m} | {e['n']} | {pct(e['failures'])} | {pct(e['localisation'])} | "
                      f"{pct(e['docking'])} | {pct(e['other'])} |")
     return "\n".join(lines) + "\n"
+
+
+def _n_scenes(table: Table, difficulty: str) -> int:
+    return sum(1 for r in table.rows if r.level == "scene" and r.difficulty == difficulty)
+
+
+def _metric_table(rows: list[Row], methods: list[str], attr: str, higher: bool | None) -> list[str]:
+    """One metric's markdown table over ``methods``."""
+    out = ["| Difficulty | Scene | N | " + " | ".join(methods) + " |",
+           "|---|---|---:|" + "---:|" * len(methods)]
+    for row in rows:
+        ns = sorted({row.cells[m].n for m in methods if m in row.cells})
+        n = str(ns[0]) if len(ns) == 1 else "/".join(str(row.cells[m].n) if m in row.cells else "0" for m in methods)
+        label = {"scene": [row.difficulty, row.scene], "difficulty": [row.difficulty, "average"],
+                 "overall": ["**all**", "**average over scenes**"], "pooled": ["all", "pooled episodes"]}[row.level]
+        best = _best(row, attr, lower=not higher) if higher is not None else None
+        cells = []
+        for m in methods:
+            c = row.cells.get(m)
+            txt = "–" if c is None else format_mean_se(getattr(c, attr), getattr(c, attr + "_se"), DIGITS)
+            if best and m in best and txt != "–":
+                txt = f"**{txt}**"
+            cells.append(txt)
+        out.append("| " + " | ".join(label + [n] + cells) + " |")
+    return out
 
 
 CSV_FIELDS = ["method", "level", "difficulty", "scene", "n", "sr", "sr_se", "apl", "apl_se", "spl",

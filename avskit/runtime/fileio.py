@@ -90,6 +90,8 @@ def read_json(path: str | Path, what: str = "file", error: type = None):
         raise error(f"{what} {path} is not a text (JSON) file") from None
     except json.JSONDecodeError as exc:
         raise error(f"{what} {path}: malformed JSON at line {exc.lineno} column {exc.colno}") from None
+    except RecursionError:
+        raise error(f"{what} {path}: nested too deeply to be read") from None
 
 
 def to_jsonable(value):
