@@ -58,14 +58,12 @@ def calibrate(
     console.print(f"loading {len(names)} scene(s) …")
     loaded = load_scenes(names, dataset_root)
     total = sum((min(max_frames, s.n) if max_frames else s.n) * len(s.targets) for s in loaded)
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+    from avskit.runtime.progress import Progress
 
     t0 = time.time()
-    with Progress(TextColumn("[bold]frames"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  TimeRemainingColumn(), console=console, disable=not console.is_terminal) as progress:
-        task = progress.add_task("frames", total=total)
+    with Progress("frames", total, unit="frames/s") as progress:
         data = run_calibration(det, loaded, max_frames=max_frames, seed=seed, iou_threshold=iou,
-                               score_threshold=score_threshold, on_frame=lambda: progress.advance(task))
+                               score_threshold=score_threshold, on_frame=progress.advance)
     data["max_frames"] = max_frames
     data["seed"] = seed
     data["seconds"] = round(time.time() - t0, 1)

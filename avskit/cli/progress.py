@@ -1,28 +1,23 @@
-"""A rich progress bar on stderr (off when stderr is not a terminal)."""
+"""Progress of ``avskit search``'s episodes (:class:`avskit.runtime.progress.Progress`)."""
 from __future__ import annotations
 
 from contextlib import contextmanager
 
+from avskit.runtime.progress import Progress
+
 
 @contextmanager
-def episode_progress(total: int, console, label: str = "episodes"):
-    """Yield ``advance(success: bool)``; shows done/total, rate, ETA and running SR."""
-    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
-                               TimeElapsedColumn, TimeRemainingColumn)
-
+def episode_progress(total: int, label: str = "episodes"):
+    """Yield ``advance(success: bool)``; shows done/total, rate, ETA and the running SR."""
     done = {"n": 0, "ok": 0}
-    progress = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                        TextColumn("{task.fields[rate]}"), TextColumn("SR {task.fields[sr]}"),
-                        TimeElapsedColumn(), TimeRemainingColumn(), console=console,
-                        disable=not console.is_terminal, transient=False)
-    with progress:
-        task = progress.add_task(label, total=total, sr="–", rate="")
 
+    def sr() -> str:
+        return f"SR {done['ok'] / done['n']:.2f}" if done["n"] else ""
+
+    with Progress(label, total, extra=sr, unit="ep/s") as progress:
         def advance(success: bool) -> None:
             done["n"] += 1
             done["ok"] += int(success)
-            elapsed = progress.tasks[task].elapsed or 1e-9
-            progress.update(task, advance=1, sr=f"{done['ok'] / done['n']:.2f}",
-                            rate=f"{done['n'] / elapsed:.1f} ep/s")
+            progress.advance()
 
         yield advance

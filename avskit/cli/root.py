@@ -105,9 +105,15 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _root(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
-                                       help="Print avskit's version and exit.")) -> None:
+                                       help="Print avskit's version and exit."),
+          quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress output (bars or progress lines); "
+                                                                   "errors and results are still printed.")) -> None:
     """Active Visual Search with POMCP: run POMP-BE-PD and its ablations, evaluate, and plug
     in your own components."""
+    if quiet:
+        from avskit.runtime.progress import set_quiet
+
+        set_quiet()
 
 _GROUPS: dict[str, typer.Typer] = {}
 

@@ -106,10 +106,9 @@ def search(
     sc = load_scene(scene, dataset_root)
     pairs = _episode_list(sc, target, start, episodes, seed)
     prov = provenance(spec, detector, comps)
-    err = Console(stderr=True)
     records = []
     try:
-        with episode_progress(len(pairs), err) as advance:
+        with episode_progress(len(pairs)) as advance:
             for i, (t, s) in enumerate(pairs):
                 es = episode_seed(seed, sc.name, t.instance_id, s)
                 try:
