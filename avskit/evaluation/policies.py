@@ -214,6 +214,8 @@ def load_factory(ref: str, sys_path: tuple[str, ...] = ()) -> Callable:
 def plan_policies(config, taken: set[str]) -> list[PolicyPlan]:
     """One :class:`PolicyPlan` per ``config.policies`` entry; checks what can be checked here
     (import, factory, env_kwargs, labels unique beside the methods' ``taken`` labels)."""
+    import avskit.gym  # noqa: F401  (a policy is written against it: MissingExtraError names the extra)
+
     plans: list[PolicyPlan] = []
     labels = set(taken)
     for text in config.policies:

@@ -87,9 +87,15 @@ class FeatureWrapper(gymnasium.ObservationWrapper):
 
 def make_policy(env):
     """``avskit eval --policy`` factory: the trained PPO model, acting greedily."""
-    from stable_baselines3 import PPO
-
-    model = PPO.load(os.environ.get("AVSKIT_PPO_MODEL", str(DEFAULT_MODEL)), device="cpu")
+    try:
+        from stable_baselines3 import PPO
+    except ImportError:
+        raise RuntimeError('the PPO example needs stable-baselines3: pip install -e ".[gym-train]"') from None
+    path = Path(os.environ.get("AVSKIT_PPO_MODEL", str(DEFAULT_MODEL)))
+    if not path.is_file():
+        raise RuntimeError(f"no trained model {path}: train one with python examples/gym-ppo/train.py "
+                           "(about 3 minutes on 2 cores)")
+    model = PPO.load(str(path), device="cpu")
     features = SearchFeatures(env)
 
     def act(obs, info):

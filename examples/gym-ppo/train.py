@@ -36,10 +36,13 @@ def main() -> None:
     ap.add_argument("--no-eval", action="store_true")
     args = ap.parse_args()
 
-    import gymnasium
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+    try:
+        import gymnasium
+        import torch
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+    except ImportError as exc:
+        sys.exit(f'error: this example needs the gym-train extra ({exc.name} is missing): pip install -e ".[gym-train]"')
 
     import avskit.gym  # noqa: F401  (registers avskit/AVS-v0)
     from policy import OBSERVATIONS, FeatureWrapper
