@@ -13,10 +13,10 @@ Scene names:
 
 Cache: ``$AVSKIT_CACHE`` if set, else ``$XDG_CACHE_HOME/avskit``, else ``~/.cache/avskit``;
 under ``synthetic/``, keyed per scene by :data:`~.generator.GENERATOR_VERSION`, a hash of the
-generator's source files and a hash of the scene's settings (:func:`scene_key`: an edited
-generator or benchmark table never reads stale scenes); :func:`prune_cache` deletes the
-entries of other versions. Option
-``cache=false`` regenerates every time. Within a process, a loaded scene is memoised.
+generator's source files (:data:`GENERATOR_MODULES`) and a hash of the scene's settings
+(:func:`scene_key`: an edited generator or benchmark table never reads stale scenes);
+:func:`prune_cache` deletes the entries of other versions. Option ``cache=false``
+regenerates every time. Within a process, a loaded scene is memoised.
 
 numba is not imported by this module (only when a scene is generated or a frame rendered).
 """
@@ -78,6 +78,11 @@ def cache_root() -> Path:
     return root()
 
 
+#: the modules of this package whose source determines a generated scene (hashed by :func:`code_key`)
+GENERATOR_MODULES = ("generator.py", "render.py", "_raycast.py", "layout.py", "layout_rooms.py",
+                     "layout_furniture.py", "layout_objects.py", "pose_lattice.py")
+
+
 def code_key() -> str:
     """Generator version + a short hash of the sources that determine a generated scene."""
     from avskit.scene import floor_map
@@ -88,8 +93,8 @@ def code_key() -> str:
 
     here = Path(__file__).parent
     h = hashlib.sha256()
-    for f in (here / "generator.py", here / "render.py", here / "_raycast.py", here / "layout.py",
-              Path(floor_map.__file__), Path(visibility.__file__), Path(projection.__file__)):
+    for f in ([here / m for m in GENERATOR_MODULES]
+              + [Path(floor_map.__file__), Path(visibility.__file__), Path(projection.__file__)]):
         try:
             h.update(f.read_bytes())
         except OSError:
