@@ -15,8 +15,9 @@ Cache: ``$AVSKIT_CACHE`` if set, else ``$XDG_CACHE_HOME/avskit``, else ``~/.cach
 under ``synthetic/``, keyed per scene by :data:`~.generator.GENERATOR_VERSION`, a hash of the
 generator's source files (:data:`GENERATOR_MODULES`) and a hash of the scene's settings
 (:func:`scene_key`: an edited generator or benchmark table never reads stale scenes);
-:func:`prune_cache` deletes the entries of other versions. Option ``cache=false``
-regenerates every time. Within a process, a loaded scene is memoised.
+:func:`prune_cache` deletes the entries of other versions. The ``.npz`` format is
+:mod:`.synthetic_npz`. Option ``cache=false`` regenerates every time. Within a process, a
+loaded scene is memoised.
 
 numba is not imported by this module (only when a scene is generated or a frame rendered).
 """
@@ -30,11 +31,11 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 from avskit.errors import SceneError
 from avskit.runtime.fileio import atomic_write
 from avskit.interfaces import SceneSource
+
+from .synthetic_npz import load_npz, save_npz
 
 #: quick scenes: name → (difficulty, seed, AVD scene number)
 QUICK: dict[str, tuple[str, int, int]] = {"easy": ("easy", 0, 911), "medium": ("medium", 0, 912),
@@ -160,73 +161,6 @@ def generate(name: str, timings: dict | None = None):
 
     d, seed, over, num = scene_spec(name)
     return generate_scene(name, d, seed, params_for(d, **over), scene_number=num, timings=timings)
-
-
-# --------------------------------------------------------------------------- npz cache
-def save_npz(scene, path: Path) -> None:
-    """Write a generated scene's arrays (+ layout, targets as JSON) to ``path`` atomically."""
-    from .layout import layout_to_dict
-
-    n = scene.n
-    gt = [np.asarray(b, dtype=np.int64).reshape(-1, 6) for b in scene.gt_boxes]
-    off = np.zeros(n + 1, dtype=np.int64)
-    off[1:] = np.cumsum([len(b) for b in gt])
-    tids = sorted(scene.targets)
-    dest = [scene.targets[t].destinations for t in tids]
-    sts = [scene.targets[t].starts for t in tids]
-    meta = {
-        "name": scene.name, "difficulty": scene.difficulty, "image_names": scene.image_names,
-        "layout": layout_to_dict(scene.meta["layout"]), "frame_size": list(scene.meta["frame_size"]),
-        "seed": scene.meta.get("seed"), "dest_difficulty": {str(k): v for k, v in scene.meta["dest_difficulty"].items()},
-        "targets": [{"id": int(t), "name": scene.targets[t].name, "location": int(scene.targets[t].location),
-                     "position": scene.targets[t].position.tolist(), "extent": scene.targets[t].extent.tolist()}
-                    for t in tids],
-    }
-    arrays = dict(
-        poses=scene.poses, next_pose=scene.next_pose, cells=scene.grid.cells, origin=np.array(scene.grid.origin),
-        resolution=np.array(scene.grid.resolution), locations=scene.locations,
-        L=np.packbits(scene.L, axis=1), k=np.array(scene.k),
-        gt=np.concatenate(gt) if gt else np.zeros((0, 6), np.int64), gt_off=off,
-        dest=np.concatenate(dest) if dest else np.zeros(0, np.int64),
-        dest_off=np.concatenate([[0], np.cumsum([len(x) for x in dest])]).astype(np.int64),
-        starts=np.concatenate(sts) if sts else np.zeros(0, np.int64),
-        starts_off=np.concatenate([[0], np.cumsum([len(x) for x in sts])]).astype(np.int64),
-        meta=np.array(json.dumps(meta)),
-    )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_write(path, suffix=".npz") as tmp:
-        np.savez(tmp, **arrays)
-
-
-def load_npz(path: Path):
-    """The Scene saved by :func:`save_npz` (frames rendered lazily from the stored layout)."""
-    from avskit.scene import AVD_CAMERA, GridMap, Scene, Target
-
-    from .frames import SyntheticFrames
-    from .layout import layout_from_dict
-
-    z = np.load(path, allow_pickle=False)
-    meta = json.loads(str(z["meta"]))
-    n = z["poses"].shape[0]
-    gt, off = z["gt"], z["gt_off"]
-    boxes = [gt[off[i]:off[i + 1]] for i in range(n)]
-    k = int(z["k"])
-    L = np.unpackbits(z["L"], axis=1, count=k).astype(bool)
-    dest, doff, sts, soff = z["dest"], z["dest_off"], z["starts"], z["starts_off"]
-    targets = {}
-    for j, t in enumerate(meta["targets"]):
-        targets[t["id"]] = Target(t["id"], t["name"], t["location"], np.array(t["position"]), np.array(t["extent"]),
-                                  dest[doff[j]:doff[j + 1]].copy(), sts[soff[j]:soff[j + 1]].copy())
-    layout = layout_from_dict(meta["layout"])
-    grid = GridMap(z["cells"].astype(np.uint8), tuple(float(v) for v in z["origin"]), float(z["resolution"]))
-    poses = z["poses"]
-    fs = tuple(meta["frame_size"])
-    return Scene(name=meta["name"], poses=poses, next_pose=z["next_pose"], grid=grid, locations=z["locations"], L=L,
-                 camera=AVD_CAMERA, targets=targets, gt_boxes=boxes, image_names=meta["image_names"],
-                 frames=SyntheticFrames(layout, AVD_CAMERA, poses, fs), difficulty=meta["difficulty"],
-                 source="synthetic",
-                 meta={"layout": layout, "seed": meta["seed"], "frame_size": fs,
-                       "dest_difficulty": {int(a): b for a, b in meta["dest_difficulty"].items()}})
 
 
 # --------------------------------------------------------------------------- source
@@ -446,8 +380,8 @@ def _remove_stale_temporaries(folder: Path, name: str) -> list[Path]:
     """Remove ``.NAME.tmp-*`` folders that killed generations left in ``folder``.
 
     Called with the generation lock held, so no generator of this version is writing one;
-    a folder that still changed in the last :data:`STALE_TMP_S` seconds is left alone (an
-    older avskit without the lock may be writing it).
+    a folder that still changed in the last :data:`STALE_TMP_S` seconds is left alone (a
+    generator that does not take the lock, such as another avskit version's, may be writing it).
     """
     import shutil
     import time
