@@ -111,9 +111,12 @@ def plugin_rows() -> list[dict]:
 def print_components(console, rows: list[dict]) -> None:
     from rich.table import Table
 
-    table = Table(title="avskit components")
-    for col in ("kind", "name", "provided by", "status", "summary"):
-        table.add_column(col, overflow="fold")
+    table = Table(title="avskit components", expand=True)
+    cells = [(r["kind"], r["name"], r["distribution"], r["status"]) for r in rows]
+    for i, col in enumerate(("kind", "name", "provided by", "status")):
+        width = max([len(col)] + [len(c[i]) for c in cells])
+        table.add_column(col, no_wrap=True, min_width=min(width, 24))
+    table.add_column("summary", no_wrap=True, overflow="ellipsis", ratio=1)  # one line per component
     for r in rows:
         table.add_row(r["kind"], r["name"], r["distribution"], styled(r["status"]), escape(r["summary"]))
     console.print(table)
@@ -125,8 +128,9 @@ def print_plugins(console, rows: list[dict]) -> None:
     if not rows:
         return
     table = Table(title="plugins (entry points in the 'avskit' group, and in-process ones)")
-    for col in ("plugin", "distribution", "version", "status"):
-        table.add_column(col, overflow="fold")
+    for col in ("plugin", "distribution", "version"):
+        table.add_column(col, no_wrap=True)
+    table.add_column("status", no_wrap=True, overflow="ellipsis")
     for r in rows:
         table.add_row(r["name"], r["distribution"], r["version"], styled(r["status"]))
     console.print(table)
