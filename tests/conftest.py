@@ -1,69 +1,35 @@
-"""Shared test fixtures: a tiny hand-built scene that needs no generator or numba."""
+"""Shared fixtures and the test selection.
+
+``tests/`` itself is put on ``sys.path`` so that every test module (in its sub-folder)
+imports the shared fakes as ``import fakes``; the fakes are not test modules, and no test
+module imports another.
+
+The default run (``python -m pytest -q``, the README's line) skips the tests marked
+``slow``, ``heavy`` or ``cluster``; ``--full`` runs everything (``--slow`` is the older
+spelling of ``--full``). CI (``.ci/run``) runs the default subset, then the rest.
+"""
 from __future__ import annotations
 
-import math
+import sys
+from pathlib import Path
 
-import numpy as np
 import pytest
 
-from avskit.scene import ACTIONS, AVD_CAMERA, Cell, GridMap, Scene, Target
+HERE = str(Path(__file__).resolve().parent)
+if HERE not in sys.path:  # pytest's default import mode does this too; other modes do not
+    sys.path.insert(0, HERE)
+pytest.register_assert_rewrite("fakes")
 
+import fakes  # noqa: E402
 
-def make_grid_scene(width: int = 4, height: int = 3, spacing: float = 0.5, name: str = "tiny",
-                    fov_deg: float = 90.0, max_range: float = 1.2) -> Scene:
-    """Poses on a ``width × height`` lattice with 4 headings (E, N, W, S).
-
-    Candidate locations: one row of cells above the lattice (y = height·spacing) and one
-    below (y = −spacing). L: within ``max_range`` and ``fov_deg`` (no occlusion).
-    Target 1 sits above the top-right corner; its destination is the pose below it
-    facing north.
-    """
-    headings = [0.0, math.pi / 2, math.pi, -math.pi / 2]
-    idx = {}
-    poses = []
-    for r in range(height):
-        for c in range(width):
-            for h, th in enumerate(headings):
-                idx[(c, r, h)] = len(poses)
-                poses.append((c * spacing, r * spacing, th))
-    n = len(poses)
-    step = {0: (1, 0), 1: (0, 1), 2: (-1, 0), 3: (0, -1)}
-    nxt = np.full((n, 4), -1, np.int32)
-    for (c, r, h), i in idx.items():
-        dc, dr = step[h]
-        nxt[i, 0] = idx.get((c + dc, r + dr, h), -1)
-        nxt[i, 1] = idx.get((c - dc, r - dr, h), -1)
-        nxt[i, 2] = idx[(c, r, (h - 1) % 4)]  # clockwise = heading − 90°
-        nxt[i, 3] = idx[(c, r, (h + 1) % 4)]
-    locs = [(c * spacing, height * spacing) for c in range(width)] + \
-           [(c * spacing, -spacing) for c in range(width)]
-    locs = np.array(locs, float)
-    P = np.array(poses)
-    d = locs[None, :, :] - P[:, None, :2]
-    dist = np.hypot(d[..., 0], d[..., 1])
-    bearing = np.arctan2(d[..., 1], d[..., 0])
-    err = np.abs((bearing - P[:, None, 2] + np.pi) % (2 * np.pi) - np.pi)
-    L = (dist <= max_range) & (err <= math.radians(fov_deg) / 2)
-    cells = np.zeros((height + 2, width), np.uint8)
-    cells[0, :] = Cell.CANDIDATE
-    cells[-1, :] = Cell.CANDIDATE
-    grid = GridMap(cells, (-spacing / 2, -1.5 * spacing), spacing)
-    tloc = width - 1
-    dest = idx[(width - 1, height - 1, 1)]
-    boxes = []
-    for i in range(n):
-        if L[i, tloc]:
-            boxes.append(np.array([[900, 500, 1100, 700, 1, 1]], np.int64))
-        else:
-            boxes.append(np.zeros((0, 6), np.int64))
-    t = Target(1, "red_cup", tloc, np.array([locs[tloc, 0], locs[tloc, 1], 0.8]), np.array([0.1, 0.1, 0.12]),
-               np.array([dest]), np.array([idx[(0, 0, 0)], idx[(1, 0, 2)]]))
-    return Scene(name, P, nxt, grid, locs, L, AVD_CAMERA, {1: t}, boxes, difficulty="easy", source="test")
+#: markers that the default run skips (registered in pyproject.toml)
+OPT_IN = ("slow", "heavy", "cluster")
 
 
 @pytest.fixture
-def tiny_scene() -> Scene:
-    return make_grid_scene()
+def tiny_scene():
+    """The hand-built grid scene of :func:`fakes.make_grid_scene` (no generator, no numba)."""
+    return fakes.make_grid_scene()
 
 
 @pytest.fixture
@@ -86,15 +52,33 @@ def registry_plugin():
             reg.remove_plugin(name)
 
 
+@pytest.fixture
+def fake_plugin():
+    """The fake components and scenes of :mod:`fakes`, registered for one test (as
+    ``--plugin fakes`` registers them in an eval run) and removed afterwards."""
+    fakes.register_fakes()
+    try:
+        yield fakes
+    finally:
+        fakes.unregister_fakes()
+
+
+@pytest.fixture
+def tiny_source(registry_plugin):
+    """Scene ``tiny`` (:class:`fakes.TinySource`) known to the registry for one test."""
+    registry_plugin(fakes.make_plugin(fakes.TinySource, hook="register_scene_sources"), "tiny-source")
+
+
 def pytest_addoption(parser):
-    parser.addoption("--slow", action="store_true", default=False,
-                     help="also run the slow tests (every benchmark scene generated from scratch)")
+    parser.addoption("--full", action="store_true", default=False,
+                     help="also run the tests marked slow, heavy or cluster (the whole suite)")
+    parser.addoption("--slow", action="store_true", default=False, help="the same as --full")
 
 
 def pytest_collection_modifyitems(config, items):
-    if config.getoption("--slow"):
+    if config.getoption("--full") or config.getoption("--slow"):
         return
-    skip = pytest.mark.skip(reason="slow: run with --slow")
     for item in items:
-        if "slow" in item.keywords:
-            item.add_marker(skip)
+        marked = [m for m in OPT_IN if item.get_closest_marker(m) is not None]
+        if marked:
+            item.add_marker(pytest.mark.skip(reason=f"{marked[0]}: run with --full"))

@@ -2,13 +2,13 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import cv2
 import pytest
 from typer.testing import CliRunner
 
 from avskit.cli import app
+from fakes import check_official_conventions
 
 runner = CliRunner()
 #: the folder `scenes generate` gives the first scene written into an empty root
@@ -52,8 +52,6 @@ def test_generate_writes_avd_folder(dataset):
     assert (dataset / "instance_id_map.txt").exists()
     img = next((sd / "jpg_rgb").iterdir())
     assert cv2.imread(str(img)).shape == (45, 80, 3)
-    from test_avd_official import check_official_conventions
-
     assert check_official_conventions(dataset, SCENE) > 0  # every image found, box inside, pointer valid
 
 
@@ -126,6 +124,7 @@ def test_bad_scene_folder_is_one_line(dataset, tmp_path):
     assert not (tmp_path / "m.png").exists()
 
 
+@pytest.mark.heavy
 def test_search_on_a_written_folder_matches_the_builtin_scene(tmp_path):
     """One loader for both: the same episodes on the AVD-format folder and in memory."""
     root = tmp_path / "root"

@@ -1,42 +1,12 @@
 """The CLI in-process (typer's CliRunner): search, plugins, errors."""
 import json
-import types
 
-import pytest
 from typer.testing import CliRunner
 
 from avskit.cli import app
-from avskit.hookspecs import hookimpl
-from avskit.interfaces import SceneSource
-
-from conftest import make_grid_scene
+from fakes import EchoBelief, make_plugin
 
 runner = CliRunner()
-
-
-class TinySource(SceneSource):
-    name = "tiny-test"
-
-    def list_scenes(self):
-        return [{"name": "tiny", "difficulty": "easy"}]
-
-    def has_scene(self, name):
-        return name == "tiny"
-
-    def load(self, name):
-        return make_grid_scene()
-
-
-@pytest.fixture
-def tiny_source(registry_plugin):
-    mod = types.SimpleNamespace()
-
-    @hookimpl
-    def register_scene_sources(register):
-        register(TinySource)
-
-    mod.register_scene_sources = register_scene_sources
-    registry_plugin(mod, "tiny-source")
 
 
 def test_help_is_light():
@@ -80,8 +50,6 @@ def test_search_json_is_deterministic(tiny_source):
 
 
 def test_third_party_component_selectable_from_cli(tiny_source, registry_plugin):
-    from test_registry import EchoBelief, make_plugin
-
     registry_plugin(make_plugin(EchoBelief), "echo-plugin")
     r = runner.invoke(app, ["search", "--scene", "tiny", "--belief", "echo-test", "--planner", "random",
                             "--json"])

@@ -4,11 +4,12 @@ import os
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 
-EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "avskit-example-belief"
+from fakes import REPO
+
+EXAMPLE = REPO / "examples" / "avskit-example-belief"
 
 
 def _avskit(*args):

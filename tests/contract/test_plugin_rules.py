@@ -13,9 +13,11 @@ from typer.testing import CliRunner
 import avskit
 from avskit.errors import AmbiguousComponentError, AvskitError, OptionError, UnknownComponentError
 from avskit.interfaces import BeliefUpdater
-from avskit.registry import Registry, get_registry, option_infos, reset_registry
+from avskit.options import option_infos
+from avskit.registry import Registry, get_registry, reset_registry
+from fakes import REPO, make_plugin
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = REPO
 
 
 def _fake_dist(where: Path, dist: str, version: str, entry_points: dict[str, str], modules: dict[str, str]):
@@ -172,16 +174,12 @@ class Typed(BeliefUpdater):
     ({"ids": [1, "a"]}, r"cannot read 'a' as int"),
 ])
 def test_option_types_are_checked_for_typed_values_and_strings(registry_plugin, value, error):
-    from test_registry import make_plugin
-
     reg = registry_plugin(make_plugin(Typed), "typed")
     with pytest.raises(OptionError, match=error):
         reg.create("belief", "t_typed", value)
 
 
 def test_good_typed_and_string_options(registry_plugin):
-    from test_registry import make_plugin
-
     reg = registry_plugin(make_plugin(Typed), "typed")
     o = reg.create("belief", "t_typed", {"n": 4, "drop": 1, "flag": "yes", "path": Path("/x"), "ids": "1,2"}).options
     assert (o.n, o.drop, o.flag, o.path, o.ids) == (4, 1.0, True, "/x", (1, 2))
@@ -285,8 +283,6 @@ def test_detectors_train_works_from_its_plugin(tmp_path):
 
 def test_plugins_says_what_a_component_needs(registry_plugin):
     from avskit.cli import app
-    from test_registry import make_plugin
-
     class NeedsMissing(Typed):
         name = "t_needs"
         requires = ("no_such_module_for_avskit_tests",)

@@ -1,14 +1,11 @@
 """The plugin machinery: discovery, lookup errors, in-process plugins, broken plugins."""
-import types
-from dataclasses import dataclass
-
-import numpy as np
 import pytest
 
 from avskit.errors import AmbiguousComponentError, OptionError, UnknownComponentError
 from avskit.hookspecs import HOOK_KINDS, hookimpl
-from avskit.interfaces import BeliefUpdater, Detector
+from avskit.interfaces import BeliefUpdater
 from avskit.registry import Registry, get_registry
+from fakes import EchoBelief, make_plugin
 
 
 def test_builtins_register_through_entry_points():
@@ -27,33 +24,6 @@ def test_unknown_name_lists_known_names_and_close_matches():
     msg = str(e.value)
     assert "unknown belief 'explor'" in msg and "explore" in msg and "standard" in msg
     assert "Did you mean explore" in msg
-
-
-class EchoBelief(BeliefUpdater):
-    name = "echo-test"
-
-    @dataclass(frozen=True)
-    class Options:
-        n: int = 3
-        scale: float = 1.0
-
-    def reset(self, scene, first, rng):
-        return np.zeros(self.options.n, np.int32)
-
-    def update(self, step, rng):
-        return np.zeros(self.options.n, np.int32)
-
-
-def make_plugin(*classes, hook="register_belief_updaters"):
-    mod = types.SimpleNamespace()
-
-    @hookimpl
-    def impl(register):
-        for c in classes:
-            register(c)
-
-    setattr(mod, hook, impl)
-    return mod
 
 
 def test_in_process_plugin_and_options(registry_plugin):

@@ -35,6 +35,7 @@ def benchmark_scenes():
     return [generate("syn_easy_1"), generate("syn_medium_1")]
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("precision,recall", [(0.7, 0.6), (0.6, 0.7)])
 def test_calibration_on_benchmark_scenes_reproduces_configuration(benchmark_scenes, precision, recall):
     det = get_registry().create("detector", "sim", {"precision": str(precision), "recall": str(recall)})

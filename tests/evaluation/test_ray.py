@@ -5,12 +5,9 @@ import pytest
 
 ray = pytest.importorskip("ray", reason="ray is not installed (optional extra avskit[ray])")
 
-try:
-    import test_evaluation as fx
-except ImportError:  # tests as a package
-    from tests import test_evaluation as fx
+import fakes as fx
 
-_plugin_registered = fx._plugin_registered  # the fakes, registered for each test
+pytestmark = [pytest.mark.heavy, pytest.mark.usefixtures("fake_plugin")]  # starts Ray: run with --full
 
 
 def test_ray_local_matches_inprocess(tmp_path):

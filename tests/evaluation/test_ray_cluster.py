@@ -20,14 +20,9 @@ import time
 import pytest
 
 ray = pytest.importorskip("ray", reason="ray is not installed (optional extra avskit[ray])")
-pytestmark = pytest.mark.cluster  # deselect with -m "not cluster"
+import fakes as fx
 
-try:
-    import test_evaluation as fx
-except ImportError:  # tests as a package
-    from tests import test_evaluation as fx
-
-_plugin_registered = fx._plugin_registered  # the fakes, registered for each test
+pytestmark = [pytest.mark.cluster, pytest.mark.usefixtures("fake_plugin")]  # run with --full
 
 RAY = [sys.executable, "-m", "ray.scripts.scripts"]
 WORKER_RESOURCE = "avskit_test_worker_node"
@@ -69,8 +64,7 @@ def cluster():
     """A head node (1 CPU) and a worker node (1 CPU): ``(address, worker node's group)``."""
     tmp = tempfile.mkdtemp(prefix="avr", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
     port = _free_port()
-    env = dict(os.environ, RAY_USAGE_STATS_ENABLED="0",
-               PYTHONPATH=os.pathsep.join([str(fx.HERE), os.environ.get("PYTHONPATH", "")]))
+    env = fx.subprocess_env(RAY_USAGE_STATS_ENABLED="0")
     common = ["--num-cpus=1", "--object-store-memory=80000000", "--disable-usage-stats"]
     groups = []
     try:
@@ -98,7 +92,7 @@ def test_two_node_cluster_matches_the_pool_then_survives_a_dead_node(cluster, tm
 
     address, worker_group = cluster
     # 1. the cluster gives the pool's episodes exactly, using both nodes
-    cfg = fx.config(max_episodes=3, plugins=(fx.PLUGIN.split(".")[-1],))
+    cfg = fx.config(max_episodes=3, plugins=(fx.PLUGIN,))
     pool = run_eval(cfg, tmp_path / "pool", workers=2, progress=False)
     res = run_eval(cfg, tmp_path / "ray", workers=2, ray_address=address, progress=False)
     assert res.done == pool.done == pool.total
@@ -110,7 +104,7 @@ def test_two_node_cluster_matches_the_pool_then_survives_a_dead_node(cluster, tm
     # 2. the worker node dies mid-run: Ray either recovers (the pool goes on, on the head
     #    node) or the run stops with one line, keeping the finished episodes, and --resume
     #    completes it; either way the result is exactly the uninterrupted one
-    slow = fx.config(detector_options={"delay": "0.01"}, plugins=(fx.PLUGIN.split(".")[-1],))
+    slow = fx.config(detector_options={"delay": "0.01"}, plugins=(fx.PLUGIN,))
     ref = tmp_path / "ref"
     run_eval(slow, ref, workers=1, progress=False)
     out = tmp_path / "killed"

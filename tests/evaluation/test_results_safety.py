@@ -1,7 +1,7 @@
 """Results that cannot be silently corrupted: one writer per folder, records that carry their
 configuration, schema-checked inputs, one line (exit 2 or 130) for every user error.
 
-Uses the fake components and scenes of ``test_evaluation`` (fast, importable by workers).
+Uses the fake components and scenes of :mod:`fakes` (fast, importable by workers).
 """
 from __future__ import annotations
 
@@ -9,26 +9,18 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
 
-try:
-    import test_evaluation as fx
-except ImportError:  # tests as a package
-    from tests import test_evaluation as fx
+import fakes as fx
 
-_plugin_registered = fx._plugin_registered  # the fakes, registered for each test
+pytestmark = pytest.mark.usefixtures("fake_plugin")  # the fakes, registered for each test
 
 SCENES = "t_easy_1,t_hard_1"
 METHODS = f"{fx.METHOD},{fx.METHOD_NEVER}"
-
-
-def _env() -> dict:
-    return dict(os.environ, PYTHONPATH=os.pathsep.join([str(fx.HERE), os.environ.get("PYTHONPATH", "")]))
 
 
 def _eval_args(out: Path, *extra: str, plugin: str = fx.PLUGIN) -> list[str]:
@@ -39,7 +31,7 @@ def _eval_args(out: Path, *extra: str, plugin: str = fx.PLUGIN) -> list[str]:
 def _spawn(out: Path, *extra: str, **kw) -> subprocess.Popen:
     """``avskit eval`` in a subprocess of its own session (so a signal can go to its group)."""
     kw.setdefault("preexec_fn", fx.default_sigint)
-    return subprocess.Popen(fx.CLI + _eval_args(out, *extra, plugin=fx.PLUGIN.split(".")[-1]), env=_env(),
+    return subprocess.Popen(fx.CLI + _eval_args(out, *extra, plugin=fx.PLUGIN), env=fx.subprocess_env(),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True, **kw)
 
 
@@ -73,6 +65,7 @@ def _keys(path: Path) -> list[tuple]:
 
 
 # --------------------------------------------------------------------------- one writer
+@pytest.mark.heavy
 @pytest.mark.parametrize("second", [[], ["--resume"]])
 def test_second_writer_fails_at_once(tmp_path, second):
     out = tmp_path / "o"
@@ -82,7 +75,7 @@ def test_second_writer_fails_at_once(tmp_path, second):
     try:
         _wait_for(lambda: _lines(ep) >= 1, first)
         t0 = time.time()
-        res = CliRunner().invoke(fx._cli(), _eval_args(out, "--workers", "1", "--max-episodes", "3", *second))
+        res = CliRunner().invoke(fx.cli_app(), _eval_args(out, "--workers", "1", "--max-episodes", "3", *second))
         line = _one_line_error(res)
         assert "is being written by another avskit eval" in line and f"pid {first.pid}" in line
         assert time.time() - t0 < 10  # at once: before any scene is loaded
@@ -149,7 +142,7 @@ def test_bad_lines_are_named_and_counted_once(tmp_path):
 
     out = tmp_path / "o"
     runner = CliRunner()
-    res = runner.invoke(fx._cli(), _eval_args(out, "--workers", "1", "--max-episodes", "3"))
+    res = runner.invoke(fx.cli_app(), _eval_args(out, "--workers", "1", "--max-episodes", "3"))
     assert res.exit_code == 0, res.output
     ep = out / "episodes.jsonl"
     good = ep.read_text().splitlines()
@@ -160,7 +153,7 @@ def test_bad_lines_are_named_and_counted_once(tmp_path):
         f.write((good[1] + "\n").encode())  # a duplicate
         f.write((json.dumps(no_success) + "\n").encode())
         f.write(b"\x00\x9f\xff\x01 binary junk\n")
-    res = runner.invoke(fx._cli(), ["report", str(out), "--no-plots", "--json"])
+    res = runner.invoke(fx.cli_app(), ["report", str(out), "--no-plots", "--json"])
     assert res.exit_code == 0 and "Traceback" not in res.output, res.output
     assert "3 line(s)" in res.output and "1 duplicate episode (line 13)" in res.output
     assert "no 'success' (line 14)" in res.output and "1 not JSON (line 15)" in res.output
@@ -168,7 +161,7 @@ def test_bad_lines_are_named_and_counted_once(tmp_path):
     pooled = next(r for r in summary["rows"] if r["level"] == "pooled")
     assert sum(c["n"] for c in pooled["methods"].values()) == len(good)  # not 13 or 14
     # resume: counts each episode once, moves the bad lines out of the file, adds nothing
-    res = runner.invoke(fx._cli(), _eval_args(out, "--workers", "1", "--max-episodes", "3", "--resume"))
+    res = runner.invoke(fx.cli_app(), _eval_args(out, "--workers", "1", "--max-episodes", "3", "--resume"))
     assert res.exit_code == 0, res.output
     assert "duplicate episode" in res.output and f"{len(good)} were already done" in res.output
     assert ep.read_text().splitlines() == good
@@ -191,7 +184,7 @@ def test_unwritable_out_is_one_line_before_any_work(tmp_path):
     (tmp_path / "file").write_text("x")
     for out in (tmp_path / "file", tmp_path / "file" / "out", _unwritable_dir(tmp_path)):
         t0 = time.time()
-        res = CliRunner().invoke(fx._cli(), _eval_args(out, "--workers", "1"))
+        res = CliRunner().invoke(fx.cli_app(), _eval_args(out, "--workers", "1"))
         line = _one_line_error(res)
         assert str(out) in line and time.time() - t0 < 10, line
         assert not (out / "run.json").exists()
@@ -199,7 +192,7 @@ def test_unwritable_out_is_one_line_before_any_work(tmp_path):
 
 def test_failed_setup_leaves_no_folder(tmp_path):
     out = tmp_path / "new"
-    res = CliRunner().invoke(fx._cli(), ["eval", "--out", str(out), "--scenes", "t_easy_1", "--methods",
+    res = CliRunner().invoke(fx.cli_app(), ["eval", "--out", str(out), "--scenes", "t_easy_1", "--methods",
                                          "pomp-bee", "--plugin", fx.PLUGIN])
     assert "unknown method" in _one_line_error(res)
     assert not out.exists()
@@ -224,14 +217,14 @@ def test_bad_calibration_file_in_eval_and_search(tmp_path, bad_calibrations):
               "recall": "classes.1.recall must be finite and in [0, 1], got 1.5"}
     for name, path in bad_calibrations.items():
         out = tmp_path / f"out_{name}"
-        res = runner.invoke(fx._cli(), ["eval", "--out", str(out), "--scenes", "t_easy_1",
+        res = runner.invoke(fx.cli_app(), ["eval", "--out", str(out), "--scenes", "t_easy_1",
                                         "--methods", "t_uniform+prob+t_path+t_random", "--detector", "t_noisy",
                                         "-o", f"termination.calibration={path}", "--plugin", fx.PLUGIN,
                                         "--workers", "1", "--no-progress"])
         line = _one_line_error(res)
         assert str(path) in line and expect[name] in line, line
         assert not out.exists()  # refused before any episode: nothing written
-        res = runner.invoke(fx._cli(), ["search", "--scene", "t_easy_1", "--termination", "prob",
+        res = runner.invoke(fx.cli_app(), ["search", "--scene", "t_easy_1", "--termination", "prob",
                                         "--detector", "t_noisy", "--calibration", str(path)])
         assert expect[name] in _one_line_error(res)
 
@@ -240,7 +233,7 @@ def test_full_disk_is_one_line_and_run_json_is_final(tmp_path):
     out = tmp_path / "o"
     out.mkdir()
     os.symlink("/dev/full", out / "episodes.jsonl")  # every write: ENOSPC, from the kernel
-    res = CliRunner().invoke(fx._cli(), _eval_args(out, "--workers", "1", "--max-episodes", "1"))
+    res = CliRunner().invoke(fx.cli_app(), _eval_args(out, "--workers", "1", "--max-episodes", "1"))
     line = _one_line_error(res)
     assert "No space left on device" in line and "--resume" in line
     run = json.loads((out / "run.json").read_text())["runs"][-1]
@@ -252,7 +245,8 @@ def test_failed_write_leaves_no_torn_line(tmp_path, monkeypatch):
     import errno
     import types
 
-    from avskit.evaluation import JsonlWriter, ResultsError, read_jsonl, store
+    from avskit.formats import records
+    from avskit.formats.records import JsonlWriter, ResultsError
 
     path = tmp_path / "episodes.jsonl"
     w = JsonlWriter(path)
@@ -265,7 +259,7 @@ def test_failed_write_leaves_no_torn_line(tmp_path, monkeypatch):
             raise OSError(errno.ENOSPC, "No space left on device")
         return real_write(fd, data)
 
-    monkeypatch.setattr(store, "os", types.SimpleNamespace(**{**vars(os), "write": half_then_full}))
+    monkeypatch.setattr(records, "os", types.SimpleNamespace(**{**vars(os), "write": half_then_full}))
     with pytest.raises(ResultsError, match="No space left"):
         w.write('{"b": 2, "long": "' + "x" * 100 + '"}')
     w.close()
@@ -369,11 +363,12 @@ def test_sigint_after_the_last_episode_leaves_a_finished_run(tmp_path, monkeypat
 
 
 # --------------------------------------------------------------------------- kill / resume
+@pytest.mark.heavy
 def test_killed_at_several_points_resumes_to_the_uninterrupted_result(tmp_path):
     from avskit.evaluation import run_eval
 
     cfg = fx.config(scenes=SCENES.split(","), detector_options={"delay": "0.004"},
-                    plugins=(fx.PLUGIN.split(".")[-1],))
+                    plugins=(fx.PLUGIN,))
     ref = tmp_path / "ref"
     run_eval(cfg, ref, workers=1, progress=False)
     full = fx.sorted_lines(ref / "episodes.jsonl")
@@ -409,7 +404,7 @@ def test_every_command_refuses_an_unwritable_output_first(tmp_path):
     ]
     for args in commands:
         t0 = time.time()
-        line = _one_line_error(CliRunner().invoke(fx._cli(), args))
+        line = _one_line_error(CliRunner().invoke(fx.cli_app(), args))
         assert line.startswith("error: cannot write") and time.time() - t0 < 10, (args, line)
 
 
@@ -450,7 +445,7 @@ def test_sigint_as_eval_returns_still_writes_the_summary(tmp_path, monkeypatch):
 
     monkeypatch.setattr(ev, "run_eval", run_then_interrupted)
     out = tmp_path / "o"
-    res = CliRunner().invoke(fx._cli(), _eval_args(out, "--workers", "1", "--max-episodes", "2"))
+    res = CliRunner().invoke(fx.cli_app(), _eval_args(out, "--workers", "1", "--max-episodes", "2"))
     assert res.exit_code == 130, res.output
     last = res.output.strip().splitlines()[-1]
     assert "Traceback" not in res.output and "interrupted after the last episode" in last and "summary written" in last

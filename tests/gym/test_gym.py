@@ -243,9 +243,10 @@ def test_avskit_works_without_gymnasium_and_avskit_gym_says_what_to_install():
 def test_the_ppo_example_features_fit_their_space():
     """examples/gym-ppo: the feature wrapper the policy is trained on (no training here)."""
     import importlib.util
-    from pathlib import Path
 
-    path = Path(__file__).resolve().parents[1] / "examples" / "gym-ppo" / "policy.py"
+    from fakes import REPO
+
+    path = REPO / "examples" / "gym-ppo" / "policy.py"
     spec = importlib.util.spec_from_file_location("gym_ppo_policy", path)
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)

@@ -306,7 +306,7 @@ def test_model_tables():
 
 def test_options_validate_and_parse():
     from avskit.errors import OptionError
-    from avskit.registry import parse_options
+    from avskit.options import parse_options
 
     o = parse_options(POMCPPlanner, {"n_sims": "16", "revisit_in_simulation": "false"})
     assert o.n_sims == 16 and o.revisit_in_simulation is False

@@ -3,12 +3,8 @@ from __future__ import annotations
 
 import json
 
-try:
-    from test_results import records
-except ImportError:  # tests as a package
-    from tests.test_results import records
-
 from avskit.results.plots import ERRORS_FIG, SUCCESS_FIG, path_length_bins, plot_errors, plot_success_by_path_length, write_figures
+from fakes import records
 
 
 def _png(path):

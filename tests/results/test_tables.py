@@ -9,28 +9,7 @@ import math
 import pytest
 
 from avskit.results.tables import build_table, error_breakdown, format_csv, format_markdown, write_summary
-
-
-def rec(scene, method, success, path, shortest, error=None, target=1, start=0):
-    return {"scene": scene, "method": method, "target": target, "start": start, "success": success,
-            "path_length": path, "actions": [0] * path, "shortest_path_length": shortest,
-            "error_type": None if success else (error or "other")}
-
-
-def records():
-    # scene e1 (easy), method A: 3 episodes
-    r = [rec("e1", "A", True, 10, 5, start=0), rec("e1", "A", True, 4, 4, start=1),
-         rec("e1", "A", False, 50, 6, "localisation", start=2),
-         # scene h1 (hard), method A: 2 episodes
-         rec("h1", "A", True, 20, 10, start=0), rec("h1", "A", False, 200, 8, "docking", start=1),
-         # method B everywhere fails or succeeds once
-         rec("e1", "B", False, 200, 5, "other", start=0), rec("e1", "B", True, 5, 4, start=1),
-         rec("e1", "B", False, 30, 6, "localisation", start=2),
-         rec("h1", "B", True, 12, 10, start=0), rec("h1", "B", True, 8, 8, start=1)]
-    return r
-
-
-DIFF = {"e1": "easy", "h1": "hard"}
+from fakes import DIFF, rec, records
 
 
 def row(table, level, scene):

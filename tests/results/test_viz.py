@@ -3,12 +3,11 @@ from __future__ import annotations
 
 import json
 
-try:
-    import test_evaluation as fx
-except ImportError:  # tests as a package
-    from tests import test_evaluation as fx
+import pytest
 
-_plugin_registered = fx._plugin_registered
+import fakes as fx
+
+pytestmark = pytest.mark.usefixtures("fake_plugin")  # the fakes, registered for each test
 
 
 def test_viz_frames_and_gif(tmp_path):
@@ -41,11 +40,11 @@ def test_viz_cli(tmp_path):
     from typer.testing import CliRunner
 
     runner = CliRunner()
-    res = runner.invoke(fx._cli(), ["viz", "--scene", "t_easy_1", "--target", "obj1", "--method", fx.METHOD,
+    res = runner.invoke(fx.cli_app(), ["viz", "--scene", "t_easy_1", "--target", "obj1", "--method", fx.METHOD,
                                     "--detector", "t_noisy", "--plugin", fx.PLUGIN, "--out", str(tmp_path),
                                     "--max-moves", "12", "--no-gif"])
     assert res.exit_code == 0, res.output
     assert list(tmp_path.glob("step_*.png")) and not (tmp_path / "episode.gif").exists()
-    res = runner.invoke(fx._cli(), ["viz", "--scene", "t_easy_1", "--target", "nope", "--method", fx.METHOD,
+    res = runner.invoke(fx.cli_app(), ["viz", "--scene", "t_easy_1", "--target", "nope", "--method", fx.METHOD,
                                     "--plugin", fx.PLUGIN, "--out", str(tmp_path)])
     assert res.exit_code == 2 and "no target" in res.output

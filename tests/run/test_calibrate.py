@@ -8,11 +8,10 @@ import pytest
 from typer.testing import CliRunner
 
 from avskit.formats.calibration import load_f1_table, prf, write_calibration
-from avskit.run.calibrate import calibrate, match_frame, sample_frames
-from avskit.hookspecs import hookimpl
 from avskit.interfaces import Detection, Detector, SceneSource
-from avskit.registry import get_registry
+from avskit.run.calibrate import calibrate, match_frame, sample_frames
 from avskit_detectors.testing import tiny_scene
+from fakes import make_plugin
 
 
 def test_match_frame_counts():
@@ -60,7 +59,7 @@ def test_sample_frames_uniform_and_deterministic():
 
 
 # ---------------------------------------------------------------- CLI (in-process, a tiny scene source)
-class _TinySource(SceneSource):
+class FramesSource(SceneSource):
     name = "aa-tiny-test"  # sorts before "avd", whose has_scene raises without a root (reported)
 
     def list_scenes(self):
@@ -73,20 +72,10 @@ class _TinySource(SceneSource):
         return tiny_scene(seed=0 if name == "tiny_a" else 1, name=name, width=160, height=90)
 
 
-class _Plugin:
-    @hookimpl
-    def register_scene_sources(self, register):
-        register(_TinySource)
-
-
 @pytest.fixture
-def tiny_source():
-    reg = get_registry()
-    reg.add_plugin(_Plugin(), "tiny-test-plugin")
-    try:
-        yield
-    finally:
-        reg.remove_plugin("tiny-test-plugin")
+def frames_source(registry_plugin):
+    """Scenes ``tiny_a`` and ``tiny_b`` (with frames) known to the registry for one test."""
+    registry_plugin(make_plugin(FramesSource, hook="register_scene_sources"), "tiny-frames-plugin")
 
 
 def _app():
@@ -95,7 +84,7 @@ def _app():
     return app
 
 
-def test_cli_calibrate_sim(tmp_path, tiny_source):
+def test_cli_calibrate_sim(tmp_path, frames_source):
     out = tmp_path / "calib.json"
     r = CliRunner().invoke(_app(), ["detectors", "calibrate", "--detector", "sim", "-o", "precision=0.8",
                                     "--scenes", "tiny_a,tiny_b", "--out", str(out)])
@@ -106,7 +95,7 @@ def test_cli_calibrate_sim(tmp_path, tiny_source):
     assert "precision" in r.output and "mean" in r.output
 
 
-def test_cli_errors_are_one_line(tmp_path, tiny_source):
+def test_cli_errors_are_one_line(tmp_path, frames_source):
     r = CliRunner().invoke(_app(), ["detectors", "calibrate", "--detector", "sim", "-o", "bogus=1",
                                     "--scenes", "tiny_a", "--out", str(tmp_path / "c.json")])
     assert r.exit_code == 2 and "unknown option 'bogus'" in r.output
@@ -115,7 +104,7 @@ def test_cli_errors_are_one_line(tmp_path, tiny_source):
     assert not (tmp_path / "c.json").exists()
 
 
-def test_cli_template_calibrate_with_max_frames(tmp_path, tiny_source):
+def test_cli_template_calibrate_with_max_frames(tmp_path, frames_source):
     out = tmp_path / "t.json"
     r = CliRunner().invoke(_app(), ["detectors", "calibrate", "--detector", "template", "--scenes", "tiny_a",
                                     "--max-frames", "8", "--out", str(out)])
@@ -124,7 +113,7 @@ def test_cli_template_calibrate_with_max_frames(tmp_path, tiny_source):
     assert all(c["frames"] == 8 for c in data["classes"].values())
 
 
-def test_cli_train_tdid_tiny(tmp_path, tiny_source):
+def test_cli_train_tdid_tiny(tmp_path, frames_source):
     pytest.importorskip("torch")
     out = tmp_path / "ck.pt"
     r = CliRunner().invoke(_app(), ["detectors", "train", "tdid", "--scenes", "tiny_a", "--out", str(out),

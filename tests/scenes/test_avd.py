@@ -1,5 +1,5 @@
 """The ``avd`` loader on a tiny AVD-format scene written by hand (not by the writer), and
-its errors on bad input (AVD-FORMAT.md)."""
+its errors on bad input (docs/design.md §8)."""
 from __future__ import annotations
 
 import json

@@ -12,69 +12,16 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 
 from avskit_scenes.avd_writer import SYNTHETIC_HOUSES, folder_of_image, folder_prefix, synthetic_folder_name, write_scene
 from avskit_scenes.generator import generate_scene, params_for
+from fakes import check_official_conventions, official_scene_name
 
 SMALL = dict(room_w=(2.8, 3.0), room_h=(2.8, 3.0), small_w=(2.4, 2.6), n_objects=5, max_positions=20,
              low_per_room=(1, 2), tall_per_room=(1, 1), frame_size=(160, 90))
-MOVES = ("forward", "backward", "left", "right", "rotate_ccw", "rotate_cw")
-
-
-def official_scene_name(image_name: str) -> str:
-    """The folder the official loader reads an image from (written here from its convention)."""
-    kind = "Home" if image_name[0] == "0" else "Office"
-    return kind + "_" + image_name[1:4] + "_" + image_name[4]
-
-
-def check_official_conventions(root: Path, scene: str) -> int:
-    """Read ``root/scene`` the way the official loader does; returns the number of boxes checked."""
-    images = sorted((root / scene / "jpg_rgb").iterdir())
-    assert images
-    ann = json.loads((root / scene / "annotations.json").read_text())
-    assert sorted(ann) == [p.name for p in images]
-    n_boxes = 0
-    for p in images:
-        folder = official_scene_name(p.name)
-        assert folder == scene, f"{p.name} is looked up in {folder}, the scene is {scene}"
-        img = cv2.imread(str(root / folder / "jpg_rgb" / p.name))
-        assert img is not None
-        H, W = img.shape[:2]
-        for b in ann[p.name]["bounding_boxes"]:
-            xmin, ymin, xmax, ymax, iid, diff = b
-            assert all(isinstance(v, int) for v in b) and iid > 0 and 1 <= diff <= 5
-            assert 0 <= xmin <= xmax < W and 0 <= ymin <= ymax < H, (p.name, b, (W, H))
-            crop = img[ymin:ymax, xmin:xmax, :]
-            assert crop.shape == (ymax - ymin, xmax - xmin, 3)
-            n_boxes += 1
-        for key in MOVES:
-            nxt = ann[p.name][key]
-            assert nxt == "" or (nxt in ann and (root / scene / "jpg_rgb" / nxt).exists()), (p.name, key, nxt)
-    avdb = root / scene / "AVDB"
-    for fname in ("destination_images.json", "AOS_initial_positions.json"):
-        for tid, names in json.loads((avdb / fname).read_text()).items():
-            assert names and all(n in ann for n in names), (fname, tid)
-    for tid, starts in json.loads((avdb / "shortest_path_lengths.json").read_text()).items():
-        assert all(s in ann and len(v) == 2 for s, v in starts.items())
-    # the official visualiser indexes image_structs records by position: [3] world_pos, [4] direction
-    import scipy.io
-
-    m = scipy.io.loadmat(str(root / scene / "image_structs.mat"))
-    structs = m["image_structs"][0]
-    assert sorted(str(c[0][0]) for c in structs) == [p.name for p in images]
-    for c in structs:
-        assert c[3].shape == (3, 1) and c[4].shape == (3, 1) and np.isclose(np.linalg.norm(c[4]), 1.0)
-    assert np.isfinite(float(m["scale"][0][0]))
-    present = (root / scene / "present_instance_names.txt").read_text()
-    assert present and present.endswith("\n")  # the AVD tools strip each line's last character
-    return n_boxes
-
-
 def test_folder_names_follow_the_image_names():
     assert official_scene_name("090010000010101.jpg") == "Home_900_1" == folder_of_image("090010000010101.jpg")
     assert folder_prefix("Home_900_1") == "09001" and folder_prefix("Office_001_2") == "10012"
@@ -85,6 +32,7 @@ def test_folder_names_follow_the_image_names():
         synthetic_folder_name(14)
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("difficulty,house", [("easy", 950), ("medium", 951), ("hard", 952)])
 def test_written_scene_reads_like_the_official_loader(tmp_path, difficulty, house):
     kw = dict(SMALL, room_cols=(2, 2)) if difficulty == "hard" else dict(SMALL)

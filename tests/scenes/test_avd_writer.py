@@ -1,9 +1,8 @@
-"""The AVD writer: exact on-disk schema (AVD-FORMAT.md), id-map merging, atomicity."""
+"""The AVD writer: exact on-disk schema (docs/design.md §8), id-map merging, atomicity."""
 from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -11,7 +10,7 @@ import pytest
 import scipy.io
 
 from avskit.errors import DatasetError
-from avskit.scene import ACTIONS, AVD_CAMERA, Scene, Target
+from avskit.scene import AVD_CAMERA, Scene, Target
 from avskit_scenes.avd import ANNOTATION_KEYS, MAT_FIELDS, load_scene_folder
 from avskit_scenes.avd_writer import write_scene
 from avskit_scenes.layout import FURNITURE, OBJECT, WALL, Box3D, Layout

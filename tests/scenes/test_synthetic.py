@@ -119,6 +119,7 @@ def test_scene_contents(easy):
     assert np.mean(seen) > 0.7
 
 
+@pytest.mark.heavy
 def test_difficulties_grow(cache, easy):
     hard = SyntheticSource().load("hard")
     assert hard.n > easy.n and hard.k > 2 * easy.k
