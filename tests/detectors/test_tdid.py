@@ -1,6 +1,7 @@
 """TDID: shapes, a learning step, checkpoints and their errors, the missing-torch message."""
 from __future__ import annotations
 
+import re
 import sys
 
 import numpy as np
@@ -9,7 +10,7 @@ import pytest
 torch = pytest.importorskip("torch")
 torch.set_num_threads(1)  # tiny tensors: threads only add overhead (and stall on a busy machine)
 
-from avskit.errors import AvskitError, CheckpointError, MissingExtraError  # noqa: E402
+from avskit.errors import AvskitError, CheckpointError, MissingExtraError, install_command  # noqa: E402
 from avskit.registry import get_registry  # noqa: E402
 from avskit_detectors.tdid import DEFAULT_CHECKPOINT, TDIDDetector  # noqa: E402
 from avskit_detectors.tdid.core import load_checkpoint, save_checkpoint  # noqa: E402
@@ -191,7 +192,7 @@ def test_corrupt_and_missing_checkpoint(tmp_path):
 
 def test_missing_torch_gives_install_hint(monkeypatch):
     monkeypatch.setitem(sys.modules, "torch", None)  # import torch → ImportError
-    with pytest.raises(MissingExtraError, match=r'pip install "avskit\[tdid\]"'):
+    with pytest.raises(MissingExtraError, match=re.escape(install_command("tdid"))):
         get_registry().create("detector", "tdid")
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -209,7 +210,7 @@ def test_cli_eval_and_report(tmp_path):
 def test_missing_ray_message(monkeypatch, tmp_path):
     import builtins
 
-    from avskit.errors import MissingExtraError
+    from avskit.errors import MissingExtraError, install_command
     from avskit.evaluation import run_eval
 
     real = builtins.__import__
@@ -220,7 +221,7 @@ def test_missing_ray_message(monkeypatch, tmp_path):
         return real(name, *a, **kw)
 
     monkeypatch.setattr(builtins, "__import__", fake_import)
-    with pytest.raises(MissingExtraError, match=r'pip install "avskit\[ray\]"'):
+    with pytest.raises(MissingExtraError, match=re.escape(install_command("ray"))):
         run_eval(config(max_episodes=1), tmp_path / "r", ray_address="local", progress=False)
 
 
@@ -236,8 +237,9 @@ def test_component_bug_names_the_episode(tmp_path):
 
     from avskit.evaluation import EpisodeFailed, run_eval
 
-    with pytest.raises(EpisodeFailed, match=r"scene t_easy_1, target 2, start \d+, seed \d+\): ComponentError: "
-                                            r"detector 't_noisy' .* raised ValueError in reset\(\): boom"):
+    with pytest.raises(EpisodeFailed, match=r"scene t_easy_1, target 2, start \d+, seed \d+\): "
+                                            r"detector 't_noisy' \(from \(in-process\)\) raised ValueError in "
+                                            r"reset\(\): boom"):
         run_eval(config(scenes=["t_easy_1"], detector_options={"crash_target": "2"}), tmp_path / "a",
                  workers=1, progress=False)
     lines = (tmp_path / "a" / "episodes.jsonl").read_text().splitlines()

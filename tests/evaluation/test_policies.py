@@ -117,17 +117,19 @@ def test_resume_skips_finished_policy_episodes(tmp_path, policy_file):
     assert {r["method"] for r in _records(out)} == {"lucky"}
 
 
-@pytest.mark.parametrize("ref, message", [
-    ("nosuchmodule_xyz:make", "cannot import 'nosuchmodule_xyz'"),
-    ("{file}:missing", "has no callable 'missing'"),
-    ("{file}:bad_kwargs", "may not set 'scene'"),
-    ("{file}:bad_key", "unknown observation key 'smell'"),
-    ("no-colon", "expected [LABEL=]MODULE:FACTORY"),
-    ("random={file}:walker", "row name 'random' is taken"),
+@pytest.mark.parametrize("ref, message, code", [
+    # a policy module that fails to import is the policy's failure (a component error, exit 4)
+    ("nosuchmodule_xyz:make", "policy 'make' (from nosuchmodule_xyz:make) cannot be imported: ModuleNotFoundError", 4),
+    ("{file}:missing", "has no callable 'missing'", 2),
+    ("{file}:bad_kwargs", "may not set 'scene'", 2),
+    ("{file}:bad_key", "unknown observation key 'smell'", 2),
+    ("no-colon", "expected [LABEL=]MODULE:FACTORY", 2),
+    ("random={file}:walker", "row name 'random' is taken", 2),
 ])
-def test_bad_policies_are_one_line_errors_and_write_nothing(tmp_path, policy_file, ref, message):
+def test_bad_policies_are_one_line_errors_and_write_nothing(tmp_path, policy_file, ref, message, code):
     out = tmp_path / "ev"
     res = _eval(out, "--methods", "random", "--policy", ref.format(file=policy_file), "--workers", "1")
-    assert res.exit_code == 2, res.output
+    assert res.exit_code == code, res.output
+    assert len([line for line in res.output.splitlines() if line.startswith("error:")]) == 1, res.output
     assert message in res.output and "Traceback" not in res.output
     assert not (out / "episodes.jsonl").exists()

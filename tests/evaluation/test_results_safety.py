@@ -94,7 +94,8 @@ def test_second_writer_fails_at_once(tmp_path, second):
 
 # --------------------------------------------------------------------------- records carry their run
 def test_resume_with_damaged_run_json(tmp_path):
-    from avskit.errors import AvskitError
+    """A damaged run.json is rebuilt; records that prove this configuration (their
+    ``config_id``) are kept, every other record is moved aside, never mixed in."""
     from avskit.evaluation import run_eval
 
     out = tmp_path / "o"
@@ -104,24 +105,35 @@ def test_resume_with_damaged_run_json(tmp_path):
     text = (out / "run.json").read_text()
     for damaged in (text[: len(text) // 2], "[]", "\x00\xff binary"):
         (out / "run.json").write_text(damaged)
-        # another seed or detector: refused, whatever run.json says
-        for other in (dict(seed=6), dict(detector_options={"delay": "0.001"})):
-            with pytest.raises(AvskitError, match="another configuration"):
-                run_eval(fx.config(max_episodes=2, **other), out, workers=1, progress=False, resume=True)
         msgs = []
         again = run_eval(fx.config(max_episodes=2), out, workers=1, progress=False, resume=True, log=msgs.append)
-        assert again.done == 0 and again.skipped == r.total
-        assert any("run.json is rebuilt" in m for m in msgs), msgs
+        assert again.done == 0 and again.skipped == r.total  # every record carries this configuration's id
+        assert any("it is rebuilt" in m for m in msgs), msgs
         info = json.loads((out / "run.json").read_text())  # valid again, with this configuration
         assert info["config"]["seed"] == 3 and info["runs"][-1]["status"] == "finished"
     assert (out / "run.json.damaged").exists()
-    # records that carry no configuration id (older avskit) cannot vouch for themselves
-    lines = [json.loads(l) for l in (out / "episodes.jsonl").read_text().splitlines()]
-    (out / "episodes.jsonl").write_text("".join(json.dumps({k: v for k, v in d.items() if k != "config_id"}) + "\n"
-                                                for d in lines))
+    assert not (out / "episodes.jsonl.removed").exists()
+    # another configuration behind a damaged run.json: the old records are moved aside, not mixed in
     (out / "run.json").write_text("{")
-    with pytest.raises(AvskitError, match="restore run.json"):
-        run_eval(fx.config(max_episodes=2), out, workers=1, progress=False, resume=True)
+    msgs = []
+    other = run_eval(fx.config(max_episodes=2, seed=6), out, workers=1, progress=False, resume=True,
+                     log=msgs.append)
+    assert other.skipped == 0 and other.done == other.total
+    assert any("from another configuration" in m and "episodes.jsonl.removed" in m for m in msgs), msgs
+    ids = set(json.loads((out / "run.json").read_text())["config_ids"].values())
+    kept = [json.loads(l) for l in (out / "episodes.jsonl").read_text().splitlines()]
+    assert len(kept) == other.total and {k["config_id"] for k in kept} <= ids
+    assert ids.isdisjoint({rec["config_id"]})
+    assert len((out / "episodes.jsonl.removed").read_text().splitlines()) == r.total
+    # records that carry no configuration id (older avskit) cannot vouch for themselves: moved aside too
+    (out / "episodes.jsonl").write_text("".join(json.dumps({k: v for k, v in d.items() if k != "config_id"}) + "\n"
+                                                for d in kept))
+    (out / "run.json").write_text("{")
+    msgs = []
+    last = run_eval(fx.config(max_episodes=2, seed=6), out, workers=1, progress=False, resume=True,
+                    log=msgs.append)
+    assert last.skipped == 0 and last.done == last.total == other.total
+    assert all("config_id" in json.loads(l) for l in (out / "episodes.jsonl").read_text().splitlines())
 
 
 def test_stale_running_run_is_marked_killed(tmp_path):

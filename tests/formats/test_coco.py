@@ -91,5 +91,7 @@ def test_without_pycocotools_one_line(tmp_path, monkeypatch):
     r = runner.invoke(app, ["detectors", "calibrate", "--detector", "gt", "--scenes", "easy", "--max-frames", "2",
                             "--out", str(tmp_path / "c.json"), "--coco", str(tmp_path / "coco")])
     err = r.stderr if r.stderr else r.output
-    assert r.exit_code == 2 and 'pip install "avskit[coco]"' in err and len(err.strip().splitlines()) == 1
+    from avskit.errors import install_command
+
+    assert r.exit_code == 2 and install_command("coco") in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "c.json").exists() and not (tmp_path / "coco").exists()

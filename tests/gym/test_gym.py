@@ -237,7 +237,10 @@ def test_avskit_works_without_gymnasium_and_avskit_gym_says_what_to_install():
             "try:\n import avskit.gym\nexcept Exception as e:\n print(type(e).__name__, e)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == 'MissingExtraError avskit.gym needs gymnasium: pip install "avskit[gym]"'
+    from avskit.errors import install_command
+
+    # the install hint of this avskit: `pip install -e ".[gym]"` in a source checkout
+    assert out.stdout.strip() == f"MissingExtraError avskit.gym needs gymnasium: {install_command('gym')}"
 
 
 def test_the_ppo_example_features_fit_their_space():

@@ -147,7 +147,7 @@ def test_search_reports_a_broken_component_in_one_line_and_keeps_finished_episod
     assert errors[0].startswith("error: episode 2 of 3 (scene easy, target")
     records = [json.loads(line) for line in r.stdout.splitlines() if line.startswith("{")]
     assert len(records) == 1 and records[0]["scene"] == "easy"  # the first episode is kept ...
-    assert "1 episodes finished before the error" in " ".join(r.output.split())  # ... and summarised
+    assert "1 episode finished before the error" in " ".join(r.output.split())  # ... and summarised
 
 
 EVAL_CASES = {
@@ -171,7 +171,8 @@ def test_eval_reports_a_broken_component_and_keeps_finished_episodes(broken, cas
     assert r.exit_code == int(ExitCode.COMPONENT), r.output
     assert "Traceback" not in r.output
     errors = _error_lines(r.output)
-    assert len(errors) == 1 and fragment in errors[0] and "ComponentError" in errors[0], r.output
+    assert len(errors) == 1 and fragment in errors[0], r.output
+    assert errors[0].startswith("error: episode failed (method ") and "(from (in-process))" in errors[0]
     lines = (out / "episodes.jsonl").read_text().splitlines()
     assert len(lines) == 1  # the episode finished before the broken one is on disk
 
