@@ -1,46 +1,11 @@
+"""The standard particle belief (``standard``): consistency with the observations,
+recovery from particle deprivation, particles drawn from the termination's posterior."""
 import numpy as np
 import pytest
 
 from avskit.interfaces import BeliefStep, Detection, Observation
 from avskit.registry import get_registry
-
-
-def obs(scene, pose, detected=False):
-    dets = (Detection((0, 0, 1, 1), 1.0, 1, (0.0, 0.0), 0),) if detected else ()
-    return Observation(pose, dets, scene.L[pose])
-
-
-def test_explore_never_samples_an_observed_location(tiny_scene):
-    rng = np.random.default_rng(0)
-    be = get_registry().create("belief", "explore")
-    first = obs(tiny_scene, 0)
-    p = be.reset(tiny_scene, first, rng)
-    observed = tiny_scene.L[0].copy()
-    assert not observed[p].any()
-    history = [first]
-    for pose in rng.choice(tiny_scene.n, 12):
-        o = obs(tiny_scene, int(pose))
-        history.append(o)
-        p = be.update(BeliefStep(0, o, tuple(history), None), rng)
-        observed |= tiny_scene.L[pose]
-        if (~observed).any():
-            assert not observed[p].any(), "BE sampled an observed location"
-            assert set(np.unique(p)) == set(np.flatnonzero(~observed)) or len(p) == 512
-        assert len(p) == 512
-
-
-def test_explore_keeps_locations_seen_with_a_detection(tiny_scene):
-    rng = np.random.default_rng(1)
-    be = get_registry().create("belief", "explore")
-    be.reset(tiny_scene, obs(tiny_scene, 0, detected=True), rng)
-    assert be.unobserved.all()  # o = 1: nothing is forgotten
-
-
-def test_explore_start_pose_option(tiny_scene):
-    rng = np.random.default_rng(1)
-    be = get_registry().create("belief", "explore", {"include_start": "false"})
-    p = be.reset(tiny_scene, obs(tiny_scene, 0), rng)
-    assert be.unobserved.all() and len(p) == 1024
+from fakes import observation as obs
 
 
 def test_standard_particles_consistent_with_observation(tiny_scene):
@@ -115,17 +80,3 @@ def test_particles_from_the_termination_posterior(tiny_scene):
     det = Observation(0, (Detection((0, 0, 1, 1), 1.0, 1, (0.0, 0.0), int(seen[0])),), tiny_scene.L[0])
     p = be.update(BeliefStep(0, det, (first, det), None, post), rng)
     assert (p == seen[0]).mean() > 0.3  # the place that fired is back, with its posterior weight
-
-
-def test_prob_termination_exposes_its_posterior_only_when_calibrated(tiny_scene):
-    det = get_registry().create("detector", "gt")
-    target = next(iter(tiny_scene.targets.values()))
-    for model, expected in (("derived", True), ("paper", False)):
-        term = get_registry().create("termination", "prob", {"model": model})
-        term.reset(tiny_scene, target, det)
-        term.update(obs(tiny_scene, 0))
-        post = term.posterior()
-        assert (post is not None) == expected
-        if expected:
-            assert post.shape == (tiny_scene.k,) and abs(post.sum() - 1) < 1e-9
-    assert get_registry().create("termination", "detection").posterior() is None

@@ -1,8 +1,6 @@
-import numpy as np
-
+"""Docking (``prob``, ``visual``) and the destination pose it drives to."""
 from avskit.run.episode import EpisodeEnv
 from avskit.interfaces import Exit
-from avskit.scene.pose_graph import shortest_actions
 from avskit.registry import get_registry
 from avskit_dockers.destination import destination_pose
 
@@ -11,16 +9,6 @@ def test_destination_faces_the_location_and_is_closest(tiny_scene):
     loc = tiny_scene.targets[1].location
     dest = destination_pose(tiny_scene, loc, 0, min_distance=0.0)
     assert dest == int(tiny_scene.targets[1].destinations[0])
-
-
-def test_dijkstra_path_is_shortest(tiny_scene):
-    goal = int(tiny_scene.targets[1].destinations[0])
-    path = shortest_actions(tiny_scene.next_pose, 0, [goal])
-    assert len(path) == tiny_scene.shortest_path_length(tiny_scene.targets[1], 0)
-    pose = 0
-    for a in path:
-        pose = tiny_scene.next_pose[pose, a]
-    assert pose == goal
 
 
 def test_prob_docking_reaches_the_destination(tiny_scene):
@@ -49,18 +37,3 @@ def test_visual_docking_replans_on_a_new_detection(tiny_scene):
     out = dock.dock(env, Exit(wrong, tuple(tiny_scene.locations[wrong]), "test"))
     assert out == "reached"
     assert env.pose in tiny_scene.targets[1].destinations
-
-
-def test_path_cache_follows_the_graph_content(tiny_scene):
-    """Dijkstra results are kept per graph content: a changed graph is another graph."""
-    from avskit.scene.pose_graph import adjacency, distances_from
-
-    nxt = tiny_scene.next_pose
-    goal = int(np.flatnonzero(distances_from(nxt, 0) > 2)[0])
-    path = shortest_actions(nxt, 0, [goal])
-    assert adjacency(nxt) is adjacency(nxt.copy())  # same content, same matrix
-    cut = nxt.copy()
-    cut[0, path[0]] = -1  # remove the first edge of that path
-    other = shortest_actions(cut, 0, [goal])
-    assert other is None or other[0] != path[0]
-    assert shortest_actions(nxt, 0, [goal]) == path

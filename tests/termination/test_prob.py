@@ -1,3 +1,4 @@
+"""PD, the probabilistic termination (``prob``): the floor, derived and paper models of R."""
 import json
 
 import numpy as np
@@ -95,14 +96,6 @@ def test_f1_from_calibration_file(tiny_scene, tmp_path):
     bad.write_text("{not json")
     with pytest.raises(DatasetError, match="bad.json"):
         make_pd(tiny_scene, model="floor", calibration=bad)
-
-
-def test_detection_termination_exits_at_first_detection(tiny_scene):
-    t = get_registry().create("termination", "detection")
-    t.reset(tiny_scene, tiny_scene.targets[1], None)
-    assert t.update(no_det(tiny_scene, 0)) is None
-    ex = t.update(det_at(tiny_scene, 0, 2))
-    assert ex.location == 2 and ex.reason == "detection"
 
 
 # --------------------------------------------------------------------------- derived model
@@ -325,3 +318,17 @@ def test_exit_shortcut_never_changes_the_exit(tiny_scene, tmp_path):
         n_exits += a is not None
         n_skipped += not fast._may_reach(0.9)
     assert n_exits > 5 and n_skipped > 100  # both branches taken
+
+
+def test_prob_termination_exposes_its_posterior_only_when_calibrated(tiny_scene):
+    det = get_registry().create("detector", "gt")
+    target = next(iter(tiny_scene.targets.values()))
+    for model, expected in (("derived", True), ("paper", False)):
+        term = get_registry().create("termination", "prob", {"model": model})
+        term.reset(tiny_scene, target, det)
+        term.update(no_det(tiny_scene, 0))
+        post = term.posterior()
+        assert (post is not None) == expected
+        if expected:
+            assert post.shape == (tiny_scene.k,) and abs(post.sum() - 1) < 1e-9
+    assert get_registry().create("termination", "detection").posterior() is None
