@@ -1,0 +1,132 @@
+"""The documentation keeps up with the code: every hook and public interface class has its
+heading in docs/plugins.md, every ``design.md §N`` citation names an existing section, no
+code cites the old DESIGN/AVD-FORMAT files, and the README stays short with live links."""
+from __future__ import annotations
+
+import inspect
+import re
+from pathlib import Path
+
+import pytest
+
+from avskit import hookspecs, interfaces
+from avskit.hookspecs import PROJECT
+from fakes import REPO
+
+DOCS = REPO / "docs"
+PLUGINS_MD = DOCS / "plugins.md"
+DESIGN_MD = DOCS / "design.md"
+README = REPO / "README.md"
+CODE_DIRS = ("avskit", "plugins", "planners", "detectors", "dockers")
+MAX_README_LINES = 150
+
+#: ``docs/design.md §4``, ``design.md § 8``, and the link form ``[design §2](design.md)``
+CITATION = re.compile(r"(?:docs/)?design\.md\s*§\s*(\d+)|\[design\s*§\s*(\d+)\]\((?:\.\./)?(?:docs/)?design\.md")
+MARKDOWN_LINK = re.compile(r"\[[^\]]*\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)")
+
+
+def read(path: Path) -> str:
+    if not path.exists():
+        pytest.fail(f"{path.relative_to(REPO)} does not exist (yet)")
+    return path.read_text(encoding="utf-8")
+
+
+def text_files(*roots: Path):
+    """Every text file under ``roots`` (a file itself is its own root); binaries skipped."""
+    for root in roots:
+        for p in ([root] if root.is_file() else sorted(root.rglob("*"))):
+            if not p.is_file() or "__pycache__" in p.parts:
+                continue
+            data = p.read_bytes()
+            if b"\0" in data[:8192]:
+                continue
+            try:
+                yield p, data.decode("utf-8")
+            except UnicodeDecodeError:
+                continue
+
+
+def hook_names() -> list[str]:
+    return sorted(n for n, f in inspect.getmembers(hookspecs, inspect.isfunction) if hasattr(f, f"{PROJECT}_spec"))
+
+
+def interface_classes() -> list[str]:
+    return sorted(n for n, c in inspect.getmembers(interfaces, inspect.isclass)
+                  if c.__module__ == interfaces.__name__ and not n.startswith("_"))
+
+
+def test_the_lists_come_from_the_modules():
+    assert "register_detectors" in hook_names() and "register_commands" in hook_names()
+    assert {"Component", "SceneSource", "Detector", "BeliefUpdater", "TerminationRule", "DockingStrategy",
+            "Planner", "Detection", "Observation", "Exit", "BeliefStep", "DockingEnv"} <= set(interface_classes())
+
+
+# --------------------------------------------------------------------------- (a), (b)
+def test_every_hook_has_a_heading_in_plugins_md():
+    text = read(PLUGINS_MD)
+    missing = [h for h in hook_names() if not re.search(rf"^### `{re.escape(h)}\(", text, re.M)]
+    assert not missing, "hooks without a '### `NAME(' heading in docs/plugins.md: " + ", ".join(missing)
+
+
+def test_every_public_interface_class_has_a_heading_in_plugins_md():
+    text = read(PLUGINS_MD)
+    missing = [c for c in interface_classes() if not re.search(rf"^### `{re.escape(c)}`", text, re.M)]
+    assert not missing, "classes of avskit/interfaces.py without a '### `NAME`' heading in docs/plugins.md: " \
+        + ", ".join(missing)
+
+
+# --------------------------------------------------------------------------- (c), (d)
+def test_design_citations_name_existing_sections():
+    sections = set(re.findall(r"^## §(\d+) ", read(DESIGN_MD), re.M))
+    assert sections, "docs/design.md has no '## §N ' sections"
+    bad = []
+    roots = [REPO / d for d in CODE_DIRS] + [DOCS, README]
+    for path, text in text_files(*roots):
+        for m in CITATION.finditer(text):
+            n = m.group(1) or m.group(2)
+            if n not in sections:
+                line = text.count("\n", 0, m.start()) + 1
+                bad.append(f"{path.relative_to(REPO)}:{line} cites §{n}")
+    assert not bad, f"citations of sections docs/design.md lacks (it has §{', §'.join(sorted(sections, key=int))}):" \
+        + "\n  " + "\n  ".join(bad)
+
+
+def test_the_citation_pattern():
+    found = [m.group(1) or m.group(2) for m in CITATION.finditer(
+        "see docs/design.md §4; design.md § 12 and [design §2](design.md), [design §3](../docs/design.md)")]
+    assert found == ["4", "12", "2", "3"]
+
+
+def test_code_cites_docs_design_md_not_the_old_files():
+    bad = []
+    for path, text in text_files(*(REPO / d for d in CODE_DIRS)):
+        for old in ("DESIGN §", "AVD-FORMAT.md"):
+            for m in re.finditer(re.escape(old), text):
+                bad.append(f"{path.relative_to(REPO)}:{text.count(chr(10), 0, m.start()) + 1} {old}")
+    assert not bad, "citations of DESIGN / AVD-FORMAT.md (cite docs/design.md §N):\n  " + "\n  ".join(bad)
+
+
+# --------------------------------------------------------------------------- (e), (f)
+def test_readme_is_short():
+    n = len(read(README).splitlines())
+    assert n <= MAX_README_LINES, f"README.md has {n} lines (at most {MAX_README_LINES})"
+
+
+def test_every_page_linked_from_the_readme_exists():
+    links = {m.group(1) for m in MARKDOWN_LINK.finditer(read(README))}
+    local = sorted({link.split("#")[0] for link in links
+                    if not re.match(r"^[a-z][a-z0-9+.-]*:", link) and not link.startswith("#")} - {""})
+    assert any(link.startswith("docs/") for link in local), "the README links no docs page"
+    missing = [link for link in local if not (REPO / link).exists()]
+    assert not missing, "README.md links pages that do not exist: " + ", ".join(missing)
+
+
+def test_ci_runs_the_readme_install_and_test_lines():
+    readme = read(README).splitlines()
+    ci = (REPO / ".ci" / "run").read_text().splitlines()
+    install = [line for line in readme if line.startswith("pip install -e ")]
+    assert install, "README.md has no 'pip install -e ...' line"
+    assert "python -m pip install --quiet -e " + install[0][len("pip install -e "):] in ci
+    assert "python -m pytest -q" in readme and "python -m pytest -q" in ci  # the fast default subset ...
+    rest = [line for line in ci if line.startswith("python -m pytest") and "--full" in line]
+    assert rest and all(m in rest[0] for m in ("slow", "heavy", "cluster"))  # ... and then all the others
