@@ -14,7 +14,9 @@ Three commands, in this order, in one session on one machine:
 
 Then checks that (b) and (c) wrote identical episode records and prints the wall times
 (the whole command) and the episode-running times (``run_s`` of run.json: pool start-up
-and episodes, scene loading excluded). The issue's bar: (c) ≤ 1.1 × (b).
+and episodes, scene loading excluded). The issue's bar: (c) ≤ 1.1 × (b). ``--repeat N``
+runs (b) and (c) N times, alternating (b c c b b c ...), and compares the fastest of each:
+on a machine shared with other work, one run of each mostly measures the neighbours.
 """
 from __future__ import annotations
 
@@ -60,6 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--methods", default="pomp,pomp-be,pomp-pd,pomp-be-pd,random")
     ap.add_argument("--max-episodes", type=int, default=None)
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--repeat", type=int, default=1, help="runs of (b) and of (c), alternating; the fastest counts")
     ap.add_argument("--keep", default=None, help="copy the export here (a folder) before cleaning up")
     args = ap.parse_args(argv)
 
@@ -79,20 +82,34 @@ def main(argv: list[str] | None = None) -> int:
         export = tmp / "export"
         t_export = timed(["detectors", "export", "--detector", "tdid", "--scenes", args.scenes, "--out", str(export),
                           "--workers", str(args.workers), "--no-progress"], env)
-        t_tdid = timed(["eval", *common, "--detector", "tdid", "--out", str(tmp / "tdid")], env)
-        t_pc = timed(["eval", *common, "--detector", "precomputed", "--detector-opt", f"file={export}",
-                      "--out", str(tmp / "precomputed")], env)
-        a, b = records(tmp / "tdid"), records(tmp / "precomputed")
-        same = a == b
-        r_tdid, r_pc = run_s(tmp / "tdid"), run_s(tmp / "precomputed")
+        runs = {"tdid": ["--detector", "tdid"], "precomputed": ["--detector", "precomputed", "--detector-opt",
+                                                                f"file={export}"]}
+        times: dict[str, list[tuple[float, float]]] = {k: [] for k in runs}
+        want = None
+        same = True
+        for i in range(args.repeat):
+            for name in (("tdid", "precomputed") if i % 2 == 0 else ("precomputed", "tdid")):
+                out = tmp / f"{name}-{i}"
+                wall = timed(["eval", *common, *runs[name], "--out", str(out)], env)
+                times[name].append((wall, run_s(out)))
+                got = records(out)
+                want = got if want is None else want
+                same = same and got == want
+                shutil.rmtree(out)
+        a = want
+        t_tdid, r_tdid = (min(x) for x in zip(*times["tdid"]))  # the fastest wall and running time
+        t_pc, r_pc = (min(x) for x in zip(*times["precomputed"]))
         size = sum(p.stat().st_size for p in export.glob("*.json"))
         print(f"machine: {platform.node()} ({os.cpu_count()} cores), workers {args.workers}, scenes {args.scenes}, "
               f"methods {args.methods}, episodes {len(a)}")
         print(f"(a) export tdid, cold detection cache: {t_export:7.1f} s wall   ({size / 1e6:.1f} MB of JSON)")
         print(f"(b) eval tdid, warm detection cache:   {t_tdid:7.1f} s wall   {r_tdid:7.1f} s running episodes")
         print(f"(c) eval precomputed (the export):     {t_pc:7.1f} s wall   {r_pc:7.1f} s running episodes")
+        if args.repeat > 1:
+            for k, v in times.items():
+                print(f"    {k} runs (wall s / running s): " + ", ".join(f"{w:.1f}/{r:.1f}" for w, r in v))
         print(f"(c)/(b): {t_pc / t_tdid:.3f} wall, {r_pc / r_tdid:.3f} running episodes (bar: ≤ 1.1)")
-        print(f"records identical: {same}")
+        print(f"records identical (every run): {same}")
         if args.keep:
             shutil.copytree(export, args.keep, dirs_exist_ok=True)
         return 0 if same else 1

@@ -11,7 +11,8 @@ One file per scene, ``OUT/<scene>.json``::
 Every image of the scene is a key (``[]`` when nothing was found). Boxes are the
 detector's ``Detection.box`` (camera pixels) divided by ``camera.width / W`` (and
 ``height / H``), the stored images' pixels; ``precomputed`` multiplies back, which gives the
-same floats (checked by the tests). A row's class is the target the detector was asked for
+same floats for integer boxes and for tdid's (float32 values; checked by the tests), and
+floats within ~1e-13 px otherwise (sim's 0.1-px boxes: 806.4 comes back as 806.4000000000001). A row's class is the target the detector was asked for
 (target-driven, like TDID), in the detector's order, the targets in increasing id order.
 The detector's calibration file for its options (``Detector.default_calibration``), if
 any, is copied to ``OUT/calibration.json`` and named in every file, so PD uses the same
@@ -316,9 +317,8 @@ def _run_pool(units, detector, options, dataset_root, seed, workers, finish) -> 
                             raise exc
                         raise RuntimeError(f"export worker failed: {type(exc).__name__}: {exc}") from exc
                     finish(*fut.result())
-        except BaseException:
-            for fut in running:
-                fut.cancel()
+        except BaseException:  # Ctrl-C, a failed chunk: do not wait for the queued chunks
+            pool.shutdown(wait=False, cancel_futures=True)
             raise
 
 

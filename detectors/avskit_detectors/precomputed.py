@@ -85,6 +85,9 @@ class DetectionsFile:
 
 #: per process: (resolved path, mtime_ns, size) -> DetectionsFile
 _PARSED: dict[tuple, DetectionsFile] = {}
+#: per process: (id of a DetectionsFile, id of a Scene) -> (file, scene, index): every
+#: method's detector of an evaluation shares one index of a scene
+_INDEXES: dict[tuple[int, int], tuple] = {}
 
 
 def read_detections_file(path: str | Path) -> DetectionsFile:
@@ -310,7 +313,6 @@ class PrecomputedDetector(Detector):
         self._paths = files_of(self.options.file)
         # every file parsed and checked now, before any episode (cheap after the first time)
         self._files = {key: read_detections_file(p) for key, p in self._paths.items()}
-        self._index: dict[int, tuple] = {}
         self._last: tuple = (None, {})
 
     def default_calibration(self):
@@ -344,11 +346,15 @@ class PrecomputedDetector(Detector):
         self._scene_index(scene)
 
     def _scene_index(self, scene) -> dict:
-        hit = self._index.get(id(scene))
-        if hit is not None and hit[0] is scene:  # id() of a freed scene can be reused
-            return hit[1]
-        idx = index_for_scene(self.file_for(scene), scene)
-        self._index[id(scene)] = (scene, idx)
+        f = self.file_for(scene)
+        key = (id(f), id(scene))
+        hit = _INDEXES.get(key)
+        if hit is not None and hit[0] is f and hit[1] is scene:  # id() of a freed object can be reused
+            return hit[2]
+        idx = index_for_scene(f, scene)
+        if len(_INDEXES) >= 64:
+            _INDEXES.clear()
+        _INDEXES[key] = (f, scene, idx)
         return idx
 
     def reset(self, scene, target, rng) -> None:
