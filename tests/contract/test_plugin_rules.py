@@ -267,6 +267,7 @@ def test_builtin_commands_come_from_their_plugins():
     assert "generate" in out and "show" in out and "list" in out
 
 
+@pytest.mark.heavy  # a (tiny) TDID training run
 def test_detectors_train_works_from_its_plugin(tmp_path):
     pytest.importorskip("torch")
     from avskit.cli import app

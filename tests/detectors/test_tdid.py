@@ -301,6 +301,7 @@ def test_checkpoints_carry_no_denormal_weights(tmp_path):
 
 
 @pytest.mark.skipif(not DEFAULT_CHECKPOINT.is_file(), reason="shipped checkpoint not built")
+@pytest.mark.heavy
 def test_shipped_checkpoint_finds_targets_in_a_held_out_scene():
     # syn_easy_1 is a benchmark scene: never seen in training or calibration
     from avskit.run.calibrate import iou_matrix

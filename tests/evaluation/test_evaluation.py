@@ -155,7 +155,7 @@ def test_kill_and_resume(tmp_path):
     assert sorted_lines(ep) == full
 
 
-@pytest.mark.parametrize("workers", ["1", "2"])
+@pytest.mark.parametrize("workers", ["1", pytest.param("2", marks=pytest.mark.heavy)])
 def test_sigint_exits_130_cleanly(tmp_path, workers):
     out = tmp_path / "int"
     env = fakes.subprocess_env()

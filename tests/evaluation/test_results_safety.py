@@ -286,7 +286,8 @@ def _children(pid: int) -> list[int]:
         pytest.skip("needs Linux /proc")
 
 
-@pytest.mark.parametrize("after_s", [0.3, 0.7, 1.1])
+@pytest.mark.parametrize("after_s", [pytest.param(0.3, marks=pytest.mark.heavy), 0.7,
+                                     pytest.param(1.1, marks=pytest.mark.heavy)])
 def test_sigint_during_pool_start_up(tmp_path, after_s):
     """Ctrl-C while the spawned workers still import (they printed KeyboardInterrupt tracebacks)."""
     out = tmp_path / "o"

@@ -10,6 +10,7 @@ import fakes as fx
 pytestmark = pytest.mark.usefixtures("fake_plugin")  # the fakes, registered for each test
 
 
+@pytest.mark.heavy
 def test_viz_frames_and_gif(tmp_path):
     import imageio.v3 as iio
 

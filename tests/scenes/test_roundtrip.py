@@ -13,7 +13,7 @@ SMALL = dict(room_w=(2.8, 3.0), room_h=(2.8, 3.0), small_w=(2.4, 2.6), n_objects
              low_per_room=(1, 2), tall_per_room=(1, 1), frame_size=(160, 90))
 
 
-@pytest.mark.parametrize("difficulty", ["easy", "medium", "hard"])
+@pytest.mark.parametrize("difficulty", ["easy", "medium", pytest.param("hard", marks=pytest.mark.heavy)])
 def test_generate_write_load(tmp_path, difficulty):
     kw = dict(SMALL, room_cols=(2, 2)) if difficulty == "hard" else dict(SMALL)
     for seed in range(7, 17):  # a small apartment may have no reachable target: take the first that has
