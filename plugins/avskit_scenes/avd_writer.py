@@ -1,4 +1,4 @@
-"""Write a Scene as an AVD-format scene folder (AVD-FORMAT.md), readable by the ``avd`` loader.
+"""Write a Scene as an AVD-format scene folder (``docs/design.md §8``), readable by the ``avd`` loader.
 
 :func:`write_scene` stores what the AVD tools expect — ``annotations.json``,
 ``image_structs.mat``, ``present_instance_names.txt``, ``jpg_rgb/``, ``high_res_depth/``,
@@ -14,12 +14,12 @@ Conventions (the loader's, :mod:`avskit_scenes.avd`):
   ``scale`` (an integer, :data:`DEFAULT_SCALE`) makes world units arbitrary, as COLMAP's are.
 * ``R`` (world → camera, rows = camera right, down, forward in world coordinates), ``t`` =
   −R·world_pos and ``quat`` (w, x, y, z of R) are filled for every view.
-* Folder and image names (the official loader's convention: it finds a scene's folder from
-  an image name, first digit 0/1 = Home/Office, digits 2–4 the house number, digit 5 the
-  scan: ``090010000010101.jpg`` → ``Home_900_1``): a folder named ``Home_NNN_S`` gets image
-  names ``0NNNS<index:06d>0101.jpg`` (the Scene's own names re-prefixed); other folder
-  names keep the Scene's names (avskit reads them; the official loader does not find
-  them). Synthetic scenes are ``Home`` scenes with house numbers in
+* Folder and image names (:mod:`.avd_names`; the official loader's convention: it finds a
+  scene's folder from an image name, first digit 0/1 = Home/Office, digits 2–4 the house
+  number, digit 5 the scan: ``090010000010101.jpg`` → ``Home_900_1``): a folder named
+  ``Home_NNN_S`` gets image names ``0NNNS<index:06d>0101.jpg`` (the Scene's own names
+  re-prefixed); other folder names keep the Scene's names (avskit reads them; the official
+  loader does not find them). Synthetic scenes are ``Home`` scenes with house numbers in
   :data:`SYNTHETIC_HOUSES` (900–999), clear of the real AVD's (001–016 public, 101–109
   in TDID's extra scans).
 * Boxes: in the pixels of the written image (AVD's rule: a box is in the pixels of the
@@ -29,8 +29,8 @@ Conventions (the loader's, :mod:`avskit_scenes.avd`):
   images cannot hold 1920×1080 precision, so the Scene's boxes are also kept in
   ``avskit_full_boxes.json`` (:data:`FULL_BOXES_FILE`), which the loader uses only while
   it agrees with ``annotations.json``; ``avskit_scene.json`` records
-  ``"box_pixels": "image"`` (folders written before this rule have boxes at the camera's
-  resolution, and the loader reads them so).
+  ``"box_pixels": "image"`` (the loader reads a folder without that entry as having its
+  boxes at the camera's resolution).
 * ``cameras.txt``: the camera at its calibration resolution (1920×1080, as the real AVD
   ships it, also when users halve the images); the loader scales it to the stored images.
 * Movement pointers: ``next_pose`` → file names; −1 → ``""``; every pointer names a
@@ -40,9 +40,9 @@ Conventions (the loader's, :mod:`avskit_scenes.avd`):
 * ``AVDB/object_locations.json`` and ``image_positions.json``: AVD world frame, mm.
 * ``avskit_scene.json`` also records the generator's floor-map and visibility parameters
   (``scene.meta["floor_map"]`` / ``["visibility"]``), which the loader then uses.
-* Frames: rendered from ``scene.meta["layout"]`` (:func:`avskit_scenes.render.render`) at
-  ``image_size``, else copied from ``scene.frames`` (resized to ``image_size`` when it
-  differs: RGB by area, depth by nearest neighbour).
+* Frames (:mod:`.avd_writer_frames`): rendered from ``scene.meta["layout"]``
+  (:func:`avskit_scenes.render.render`) at ``image_size``, else copied from ``scene.frames``
+  (resized to ``image_size`` when it differs: RGB by area, depth by nearest neighbour).
 * Target views: for every object instance of the layout, the synthetic frames' close-up
   crops (:func:`avskit_scenes.frames.target_views`); without a layout, crops of the two
   largest GT boxes of each target from the frames.
@@ -56,11 +56,9 @@ import json
 import math
 from dataclasses import asdict, is_dataclass
 import os
-import re
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -68,65 +66,14 @@ from avskit.errors import DatasetError
 from avskit.runtime.fileio import atomic_write
 from avskit.scene import Scene
 
-from .avd import FULL_BOXES_FILE, MAT_FIELDS, META_FILE, depth_name, read_instance_id_map
+from .avd_files import FULL_BOXES_FILE, MAT_FIELDS, META_FILE, read_instance_id_map
+from .avd_names import (AVD_FOLDER_RE, DEFAULT_PREFIX, SYNTHETIC_HOUSES, folder_of_image, folder_prefix,
+                        image_names_for, synthetic_folder_name)
+from .avd_writer_frames import POOL_MIN_IMAGES, Progress, frame_function, write_frames
 from .frames import full_to_image_boxes
 
 #: integer scale of image_structs.mat: world units × 250 = mm
 DEFAULT_SCALE = 250
-#: image-name prefix of written scenes: type 0 (Home), scene number 900, scan 1
-DEFAULT_PREFIX = "09001"
-#: house numbers of synthetic scenes (``Home_9NN_S``): the real AVD uses 001–016 (public scans)
-#: and 101–109 (TDID's extra scans), so no synthetic folder can shadow a real one
-SYNTHETIC_HOUSES = range(900, 1000)
-_NAME_RE = re.compile(r"^\d{15}\.jpg$")
-#: an AVD scene folder name, as the official loader builds it from an image name
-AVD_FOLDER_RE = re.compile(r"^(Home|Office)_(\d{3})_(\d)$")
-_TYPE_DIGIT = {"Home": "0", "Office": "1"}
-
-Progress = Callable[[int, int], None]
-
-
-def folder_prefix(folder_name: str) -> str | None:
-    """``Home_900_1`` → ``"09001"``, the image-name prefix the official loader maps to that folder;
-    None for a name that is not ``Home|Office_NNN_S``."""
-    m = AVD_FOLDER_RE.match(folder_name)
-    return None if m is None else _TYPE_DIGIT[m.group(1)] + m.group(2) + m.group(3)
-
-
-def folder_of_image(image_name: str) -> str:
-    """The scene folder the official AVD loader reads ``image_name`` from (``0`` = Home, else Office)."""
-    kind = "Home" if image_name[0] == "0" else "Office"
-    return f"{kind}_{image_name[1:4]}_{image_name[4]}"
-
-
-def synthetic_folder_name(house: int, scan: int = 1) -> str:
-    """``Home_<house>_<scan>`` for a synthetic scene; DatasetError outside :data:`SYNTHETIC_HOUSES`."""
-    if int(house) not in SYNTHETIC_HOUSES or not 0 <= int(scan) <= 9:
-        raise DatasetError(f"synthetic scenes use house numbers {SYNTHETIC_HOUSES.start}–{SYNTHETIC_HOUSES.stop - 1} "
-                           f"and scans 0–9, got house {house}, scan {scan}")
-    return f"Home_{int(house):03d}_{int(scan)}"
-
-
-def image_names_for(scene: Scene, prefix: str = DEFAULT_PREFIX, folder: str | None = None) -> list[str]:
-    """Image names to write (module docstring).
-
-    A ``folder`` named ``Home|Office_NNN_S`` fixes the prefix: the Scene's valid names are
-    re-prefixed (index digits kept), or ``<prefix><index:06d>0101.jpg`` are made. Otherwise
-    the Scene's names if valid, else names with ``prefix``.
-    """
-    names = scene.image_names
-    valid = bool(names) and all(_NAME_RE.match(n) for n in names) and len(set(names)) == len(names) \
-        and names == sorted(names)
-    fixed = folder_prefix(folder) if folder else None
-    if fixed is not None:
-        if valid and len({n[:5] for n in names}) == 1:
-            return [fixed + n[5:] for n in names]
-        prefix = fixed
-    elif valid:
-        return list(names)
-    if not (len(prefix) == 5 and prefix.isdigit()):
-        raise DatasetError(f"image-name prefix must be 5 digits, got {prefix!r}")
-    return [f"{prefix}{i + 1:06d}0101.jpg" for i in range(scene.n)]
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
@@ -256,31 +203,6 @@ def _json(path: Path, obj) -> None:
     path.write_text(json.dumps(obj, indent=1) + "\n", encoding="utf-8")
 
 
-def _frame_fn(scene: Scene, image_size: tuple[int, int]):
-    """pose → (bgr, depth_mm) at ``image_size``."""
-    layout = scene.meta.get("layout")
-    W, H = image_size
-    if layout is not None:
-        from .render import render
-
-        def frame(i: int):
-            bgr, depth, _ = render(layout, scene.camera, scene.poses[i], (W, H))
-            return bgr, depth
-        return frame
-    if scene.frames is None:
-        raise DatasetError(f"scene {scene.name!r} has neither a layout nor frames: nothing to write as images")
-    import cv2
-
-    def frame(i: int):
-        bgr, depth = np.asarray(scene.frames.bgr(i)), np.asarray(scene.frames.depth(i))
-        if (bgr.shape[1], bgr.shape[0]) != (W, H):
-            bgr = cv2.resize(bgr, (W, H), interpolation=cv2.INTER_AREA)
-        if (depth.shape[1], depth.shape[0]) != (W, H):
-            depth = cv2.resize(depth, (W, H), interpolation=cv2.INTER_NEAREST)
-        return bgr, depth.astype(np.uint16)
-    return frame
-
-
 def _frame_target_views(scene: Scene, iid: int, frame, image_size, n_views: int = 2):
     """Crops of the two largest GT boxes of instance ``iid`` (no layout)."""
     sx, sy = image_size[0] / scene.camera.width, image_size[1] / scene.camera.height
@@ -298,84 +220,6 @@ def _frame_target_views(scene: Scene, iid: int, frame, image_size, n_views: int 
     return out
 
 
-#: scenes with fewer poses are rendered in-process (a pool's start-up would dominate)
-POOL_MIN_IMAGES = 300
-_CHUNK = 40
-
-
-def _store(folder: Path, name: str, bgr: np.ndarray, depth: np.ndarray, jpg_opts) -> None:
-    import cv2
-
-    p = folder / "jpg_rgb" / name
-    if not cv2.imwrite(str(p), bgr, jpg_opts):
-        raise DatasetError(f"cannot write {p}")
-    q = folder / "high_res_depth" / depth_name(name)
-    if not cv2.imwrite(str(q), np.asarray(depth, dtype=np.uint16), [cv2.IMWRITE_PNG_COMPRESSION, 1]):
-        raise DatasetError(f"cannot write {q}")
-
-
-_W: dict = {}
-
-
-def _worker_init(layout, camera, size, folder, jpg_opts) -> None:
-    try:
-        import numba
-
-        numba.set_num_threads(1)  # the pool provides the parallelism
-    except Exception:  # pragma: no cover - numba missing or threading layer fixed
-        pass
-    _W.update(layout=layout, camera=camera, size=size, folder=Path(folder), jpg=jpg_opts)
-
-
-def _worker_render(chunk: list[tuple[int, str, tuple[float, float, float]]]) -> int:
-    from .render import render
-
-    for _, name, pose in chunk:
-        bgr, depth, _ = render(_W["layout"], _W["camera"], np.asarray(pose), _W["size"])
-        _store(_W["folder"], name, bgr, depth, _W["jpg"])
-    return len(chunk)
-
-
-def _render_with_pool(layout, scene: Scene, names, folder: Path, size, jpg_opts, workers: int, progress) -> bool:
-    """Render and store every frame in a spawn process pool, chunk by chunk.
-
-    False when the pool cannot run (e.g. a ``__main__`` that spawn cannot re-import, or a
-    worker killed): the caller then renders in-process.
-    """
-    import multiprocessing as mp
-    import warnings
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    from concurrent.futures.process import BrokenProcessPool
-
-    try:
-        return _pool_run(layout, scene, names, folder, size, jpg_opts, workers, progress,
-                         mp, ProcessPoolExecutor, as_completed)
-    except (BrokenProcessPool, OSError) as exc:
-        warnings.warn(f"avd_writer: process pool failed ({type(exc).__name__}: {exc}); rendering in-process",
-                      RuntimeWarning, stacklevel=3)
-        return False
-
-
-def _pool_run(layout, scene, names, folder, size, jpg_opts, workers, progress, mp, ProcessPoolExecutor,
-              as_completed) -> bool:
-    items = [(i, names[i], tuple(float(v) for v in scene.poses[i])) for i in range(scene.n)]
-    chunks = [items[k:k + _CHUNK] for k in range(0, len(items), _CHUNK)]
-    done = 0
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                             initargs=(layout, scene.camera, size, str(folder), jpg_opts)) as pool:
-        futures = [pool.submit(_worker_render, c) for c in chunks]
-        try:
-            for f in as_completed(futures):
-                done += f.result()
-                if progress is not None:
-                    progress(done, scene.n)
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
-    return True
-
-
 def write_scene(scene: Scene, scene_dir: Path | str, *, image_size: tuple[int, int] = (320, 180),
                 progress: Progress | None = None, scale: int = DEFAULT_SCALE, prefix: str = DEFAULT_PREFIX,
                 overwrite: bool = True, jpeg_quality: int = 92, workers: int = 1) -> Path:
@@ -388,11 +232,6 @@ def write_scene(scene: Scene, scene_dir: Path | str, *, image_size: tuple[int, i
     process. A spawn pool re-imports the caller's ``__main__``, so only callers that know
     it is guarded (the ``avskit`` console script) should ask for more.
     """
-    import cv2
-    import scipy.io
-
-    from avskit.scene.pose_graph import distances_to
-
     scene_dir = Path(scene_dir)
     root = scene_dir.parent
     root.mkdir(parents=True, exist_ok=True)
@@ -403,95 +242,16 @@ def write_scene(scene: Scene, scene_dir: Path | str, *, image_size: tuple[int, i
         raise DatasetError(f"image size must be positive, got {W}x{H}")
     names = image_names_for(scene, prefix, scene_dir.name)
     instances = _instances(scene)
-    # check the id map before any work: a clash must not leave anything behind
-    idmap = root / "instance_id_map.txt"
-    if idmap.exists():
-        have = read_instance_id_map(idmap)
-        for iid, nm in instances.items():
-            if nm in have and have[nm] != iid:
-                raise DatasetError(f"{idmap}: {nm} has id {have[nm]}, scene {scene.name!r} gives it {iid}")
-        by_id = {v: k for k, v in have.items()}
-        for iid, nm in instances.items():
-            if iid in by_id and by_id[iid] != nm:
-                raise DatasetError(f"{idmap}: id {iid} is {by_id[iid]}, scene {scene.name!r} gives it to {nm}")
-    frame = _frame_fn(scene, (W, H))
+    _check_id_map(root / "instance_id_map.txt", instances, scene.name)  # before any work: nothing left behind
+    frame = frame_function(scene, (W, H))
     tmp = Path(tempfile.mkdtemp(prefix=f".{scene_dir.name}.tmp-", dir=str(root)))
     old = None
     try:
-        (tmp / "jpg_rgb").mkdir()
-        (tmp / "high_res_depth").mkdir()
-        (tmp / "AVDB").mkdir()
-        total = scene.n
-        jpg_opts = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)]
-        layout = scene.meta.get("layout")
-        pooled = False
-        if layout is not None and workers > 1 and total >= POOL_MIN_IMAGES:
-            pooled = _render_with_pool(layout, scene, names, tmp, (W, H), jpg_opts, workers, progress)
-        if not pooled:
-            for i in range(total):
-                bgr, depth = frame(i)
-                _store(tmp, names[i], bgr, depth, jpg_opts)
-                if progress is not None:
-                    progress(i + 1, total)
-
-        _json(tmp / "annotations.json", annotations_dict(scene, names, (W, H)))
-        if (W, H) != (scene.camera.width, scene.camera.height):  # the boxes at the Scene's precision
-            _json(tmp / FULL_BOXES_FILE, full_boxes_dict(scene, names, (W, H)))
-        scipy.io.savemat(str(tmp / "image_structs.mat"),
-                         {"image_structs": image_structs_array(scene, names, scale),
-                          "scale": np.array([[int(scale)]], dtype=np.int32)})
-        (tmp / "present_instance_names.txt").write_text("".join(f"{nm}\n" for nm in instances.values()))
-        cam = scene.camera
-        (tmp / "cameras.txt").write_text(
-            "# Camera list with one line of data per camera:\n"
-            "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n# Number of cameras: 1\n"
-            f"1 PINHOLE {cam.width} {cam.height} {cam.fx!r} {cam.fy!r} {cam.cx!r} {cam.cy!r}\n")
-
-        # AVDB benchmark files
-        tids = sorted(scene.targets)
-        (tmp / "AVDB" / "instances_for_AOS.txt").write_text(
-            "".join(f"{tid} {scene.targets[tid].name}\n" for tid in tids))
-        _json(tmp / "AVDB" / "AOS_initial_positions.json",
-              {str(t): [names[int(s)] for s in scene.targets[t].starts] for t in tids})
-        _json(tmp / "AVDB" / "destination_images.json",
-              {str(t): [names[int(d)] for d in scene.targets[t].destinations] for t in tids})
-        spl = {}
-        for t in tids:
-            d = distances_to(scene.next_pose, scene.targets[t].destinations)
-            spl[str(t)] = {names[int(s)]: [int(d[s]), int(d[s])] for s in scene.targets[t].starts}
-        _json(tmp / "AVDB" / "shortest_path_lengths.json", spl)
-        _json(tmp / "AVDB" / "object_locations.json",
-              {str(t): [float(v) for v in avd_world_mm(scene.targets[t].position)] for t in tids})
-        cams = np.column_stack([scene.poses[:, :2], np.full(scene.n, cam.mount_height)])
-        pos_mm = avd_world_mm(cams)
-        _json(tmp / "AVDB" / "image_positions.json",
-              {nm: [float(v) for v in pos_mm[i]] for i, nm in enumerate(names)})
-
-        # target views of every object instance
-        for iid, nm in instances.items():
-            if scene.meta.get("layout") is not None:
-                from .frames import target_views
-
-                views = target_views(scene.meta["layout"], scene.camera, iid)
-            else:
-                views = _frame_target_views(scene, iid, frame, (W, H))
-            if views:
-                vd = tmp / "target_views" / nm
-                vd.mkdir(parents=True, exist_ok=True)
-                for j, v in enumerate(views):
-                    cv2.imwrite(str(vd / f"{nm}_{j + 1}.jpg"), v, [cv2.IMWRITE_JPEG_QUALITY, 95])
-
-        layout = scene.meta.get("layout")
-        meta = {"name": scene.name, "difficulty": scene.difficulty, "mount_height": float(cam.mount_height),
-                "source": scene.source, "image_size": [W, H], "scale": int(scale), "avd_frame": "y_down",
-                "box_pixels": "image"}
-        if layout is not None:
-            meta["generator"] = {"difficulty": getattr(layout, "difficulty", None), "seed": getattr(layout, "seed", None)}
-        for key in ("floor_map", "visibility"):  # the map rule's parameters, so the loader rebuilds the same map
-            val = scene.meta.get(key)
-            if is_dataclass(val):
-                meta[key] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(val).items()}
-        _json(tmp / META_FILE, meta)
+        write_frames(scene, names, tmp, frame, (W, H), jpeg_quality, workers, progress)
+        _write_annotations(tmp, scene, names, (W, H), scale, instances)
+        _write_avdb(tmp, scene, names)
+        _write_target_views(tmp, scene, instances, frame, (W, H))
+        _json(tmp / META_FILE, _metadata(scene, (W, H), scale))
 
         # publish: swap in the finished folder, then merge the root's id map
         if scene_dir.exists():
@@ -509,6 +269,98 @@ def write_scene(scene: Scene, scene_dir: Path | str, *, image_size: tuple[int, i
     return scene_dir
 
 
+def _check_id_map(idmap: Path, instances: dict[int, str], scene_name: str) -> None:
+    """DatasetError if the dataset root's id map gives an instance another id, or an id another name."""
+    if not idmap.exists():
+        return
+    have = read_instance_id_map(idmap)
+    for iid, nm in instances.items():
+        if nm in have and have[nm] != iid:
+            raise DatasetError(f"{idmap}: {nm} has id {have[nm]}, scene {scene_name!r} gives it {iid}")
+    by_id = {v: k for k, v in have.items()}
+    for iid, nm in instances.items():
+        if iid in by_id and by_id[iid] != nm:
+            raise DatasetError(f"{idmap}: id {iid} is {by_id[iid]}, scene {scene_name!r} gives it to {nm}")
+
+
+def _write_annotations(folder: Path, scene: Scene, names: list[str], size: tuple[int, int], scale: int,
+                       instances: dict[int, str]) -> None:
+    """annotations.json (+ avskit_full_boxes.json when the images are smaller than the camera),
+    image_structs.mat, present_instance_names.txt and cameras.txt."""
+    import scipy.io
+
+    _json(folder / "annotations.json", annotations_dict(scene, names, size))
+    if tuple(size) != (scene.camera.width, scene.camera.height):  # the boxes at the Scene's precision
+        _json(folder / FULL_BOXES_FILE, full_boxes_dict(scene, names, size))
+    scipy.io.savemat(str(folder / "image_structs.mat"),
+                     {"image_structs": image_structs_array(scene, names, scale),
+                      "scale": np.array([[int(scale)]], dtype=np.int32)})
+    (folder / "present_instance_names.txt").write_text("".join(f"{nm}\n" for nm in instances.values()))
+    cam = scene.camera
+    (folder / "cameras.txt").write_text(
+        "# Camera list with one line of data per camera:\n"
+        "#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n# Number of cameras: 1\n"
+        f"1 PINHOLE {cam.width} {cam.height} {cam.fx!r} {cam.fy!r} {cam.cx!r} {cam.cy!r}\n")
+
+
+def _write_avdb(folder: Path, scene: Scene, names: list[str]) -> None:
+    """The AVDB benchmark files: instances, starts, destinations, shortest paths, object and camera positions."""
+    from avskit.scene.pose_graph import distances_to
+
+    avdb = folder / "AVDB"
+    avdb.mkdir()
+    tids = sorted(scene.targets)
+    (avdb / "instances_for_AOS.txt").write_text("".join(f"{tid} {scene.targets[tid].name}\n" for tid in tids))
+    _json(avdb / "AOS_initial_positions.json",
+          {str(t): [names[int(s)] for s in scene.targets[t].starts] for t in tids})
+    _json(avdb / "destination_images.json",
+          {str(t): [names[int(d)] for d in scene.targets[t].destinations] for t in tids})
+    spl = {}
+    for t in tids:
+        d = distances_to(scene.next_pose, scene.targets[t].destinations)
+        spl[str(t)] = {names[int(s)]: [int(d[s]), int(d[s])] for s in scene.targets[t].starts}
+    _json(avdb / "shortest_path_lengths.json", spl)
+    _json(avdb / "object_locations.json",
+          {str(t): [float(v) for v in avd_world_mm(scene.targets[t].position)] for t in tids})
+    cams = np.column_stack([scene.poses[:, :2], np.full(scene.n, scene.camera.mount_height)])
+    pos_mm = avd_world_mm(cams)
+    _json(avdb / "image_positions.json", {nm: [float(v) for v in pos_mm[i]] for i, nm in enumerate(names)})
+
+
+def _write_target_views(folder: Path, scene: Scene, instances: dict[int, str], frame, size: tuple[int, int]) -> None:
+    """``target_views/<name>/<name>_<j>.jpg`` for every object instance (module docstring)."""
+    import cv2
+
+    for iid, nm in instances.items():
+        if scene.meta.get("layout") is not None:
+            from .frames import target_views
+
+            views = target_views(scene.meta["layout"], scene.camera, iid)
+        else:
+            views = _frame_target_views(scene, iid, frame, size)
+        if views:
+            vd = folder / "target_views" / nm
+            vd.mkdir(parents=True, exist_ok=True)
+            for j, v in enumerate(views):
+                cv2.imwrite(str(vd / f"{nm}_{j + 1}.jpg"), v, [cv2.IMWRITE_JPEG_QUALITY, 95])
+
+
+def _metadata(scene: Scene, size: tuple[int, int], scale: int) -> dict:
+    """``avskit_scene.json``: name, difficulty, camera height, image size, generator and the map rule's parameters."""
+    W, H = size
+    layout = scene.meta.get("layout")
+    meta = {"name": scene.name, "difficulty": scene.difficulty, "mount_height": float(scene.camera.mount_height),
+            "source": scene.source, "image_size": [W, H], "scale": int(scale), "avd_frame": "y_down",
+            "box_pixels": "image"}
+    if layout is not None:
+        meta["generator"] = {"difficulty": getattr(layout, "difficulty", None), "seed": getattr(layout, "seed", None)}
+    for key in ("floor_map", "visibility"):  # the map rule's parameters, so the loader rebuilds the same map
+        val = scene.meta.get(key)
+        if is_dataclass(val):
+            meta[key] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(val).items()}
+    return meta
+
+
 __all__ = ["write_scene", "image_names_for", "folder_prefix", "folder_of_image", "synthetic_folder_name",
            "full_boxes_dict", "SYNTHETIC_HOUSES", "AVD_FOLDER_RE", "image_structs_array", "annotations_dict", "merge_instance_id_map",
-           "avd_world_mm", "DEFAULT_SCALE", "DEFAULT_PREFIX"]
+           "avd_world_mm", "DEFAULT_SCALE", "DEFAULT_PREFIX", "POOL_MIN_IMAGES"]
