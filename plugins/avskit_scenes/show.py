@@ -40,9 +40,34 @@ def draw_map(scene: Scene, out: Path | str, *, start: int | None = None, target:
     targets' locations, the first target's destinations).
     """
     plt = _plt()
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
+    fig, ax, positions = _map_axes(plt, scene)
+    tids = list(scene.targets)
+    shown = target if target is not None else (tids[0] if tids else None)
+    if shown is not None and shown not in scene.targets:
+        raise AvskitError(f"scene {scene.name!r} has no target {shown}; known: {', '.join(map(str, tids))}")
+    _draw_targets(ax, scene, shown)
+    start = _draw_start(ax, scene, start, shown)
+    _draw_legend(ax, scene, shown, start, len(positions))
+    diff = f", {scene.difficulty}" if scene.difficulty else ""
+    ax.set_title(f"{scene.name}{diff}: n = {scene.n} poses, k = {scene.k} locations, {len(tids)} targets",
+                 fontsize=10)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_aspect("equal")
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=dpi, bbox_inches="tight")
+    plt.close(fig)
+    return out
 
+
+#: length of a destination arrow (m); the start arrow is twice as long
+_ARROW = 0.25
+
+
+def _map_axes(plt, scene: Scene):
+    """A figure sized to the map with the grid cells, the candidate cells' centres and the
+    robot positions drawn; returns the figure, its axes and the robot positions."""
     g = scene.grid
     H, W = g.shape
     rgb = np.zeros((H, W, 3))
@@ -58,38 +83,49 @@ def draw_map(scene: Scene, out: Path | str, *, start: int | None = None, target:
     ax.scatter(scene.locations[:, 0], scene.locations[:, 1], s=3, c="#3070b0", marker=".", linewidths=0)
     pos = np.unique(np.round(scene.poses[:, :2], 4), axis=0)
     ax.scatter(pos[:, 0], pos[:, 1], s=14, c="#8a2be2", marker="+", linewidths=0.8)
+    return fig, ax, pos
 
-    tids = list(scene.targets)
-    shown = target if target is not None else (tids[0] if tids else None)
-    if shown is not None and shown not in scene.targets:
-        raise AvskitError(f"scene {scene.name!r} has no target {shown}; known: {', '.join(map(str, tids))}")
-    arrow = 0.25
+
+def _draw_targets(ax, scene: Scene, shown: int | None) -> None:
+    """The shown target's destination poses (green arrows) and every target's true location
+    (gold star with its id; the shown one larger)."""
     if shown is not None:
         t = scene.targets[shown]
         for d in t.destinations:
             x, y, th = scene.poses[int(d)]
-            ax.annotate("", xy=(x + arrow * math.cos(th), y + arrow * math.sin(th)), xytext=(x, y),
+            ax.annotate("", xy=(x + _ARROW * math.cos(th), y + _ARROW * math.sin(th)), xytext=(x, y),
                         arrowprops=dict(arrowstyle="-|>", color="#1a9641", lw=1.2))
-    for tid in tids:
+    for tid in scene.targets:
         t = scene.targets[tid]
         lx, ly = scene.locations[t.location]
         big = tid == shown
         ax.scatter([lx], [ly], s=160 if big else 90, marker="*", c="gold", edgecolors="black", linewidths=0.7, zorder=5)
         ax.annotate(str(tid), (lx, ly), xytext=(4, 4), textcoords="offset points", fontsize=7, zorder=6,
                     bbox=dict(boxstyle="round,pad=0.12", fc="white", ec="none", alpha=0.8))
+
+
+def _draw_start(ax, scene: Scene, start: int | None, shown: int | None) -> int:
+    """The start pose with its heading (red arrow); default: the shown target's first start, else 0."""
     if start is None:
         start = int(scene.targets[shown].starts[0]) if shown is not None and len(scene.targets[shown].starts) else 0
     if not 0 <= start < scene.n:
         raise AvskitError(f"start pose {start} out of range 0..{scene.n - 1}")
     sx, sy, sth = scene.poses[start]
-    ax.annotate("", xy=(sx + 2 * arrow * math.cos(sth), sy + 2 * arrow * math.sin(sth)), xytext=(sx, sy),
+    ax.annotate("", xy=(sx + 2 * _ARROW * math.cos(sth), sy + 2 * _ARROW * math.sin(sth)), xytext=(sx, sy),
                 arrowprops=dict(arrowstyle="-|>", color="#d7191c", lw=2.2), zorder=7)
     ax.scatter([sx], [sy], s=40, c="#d7191c", zorder=7)
+    return start
+
+
+def _draw_legend(ax, scene: Scene, shown: int | None, start: int, n_positions: int) -> None:
+    """The legend beside the map and, under it, the targets' ids → names (at most 40)."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
     handles = [Patch(fc=CELL_COLOURS[Cell.OCCLUSION], ec="k", lw=0.3, label="occlusion"),
                Patch(fc=CELL_COLOURS[Cell.EMPTY], ec="k", lw=0.3, label="empty"),
                Patch(fc=CELL_COLOURS[Cell.CANDIDATE], ec="k", lw=0.3, label=f"candidate (k = {scene.k})"),
-               Line2D([], [], ls="", marker="+", c="#8a2be2", label=f"robot positions ({len(pos)} × headings)"),
+               Line2D([], [], ls="", marker="+", c="#8a2be2", label=f"robot positions ({n_positions} × headings)"),
                Line2D([], [], ls="", marker="*", c="gold", mec="k", ms=10, label="target location"),
                Line2D([], [], ls="", marker=r"$\rightarrow$", c="#d7191c", ms=12, label=f"start pose {start}")]
     if shown is not None:
@@ -97,22 +133,12 @@ def draw_map(scene: Scene, out: Path | str, *, start: int | None = None, target:
                               label=f"destinations of {shown}"))
     leg = ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     ax.add_artist(leg)
+    tids = list(scene.targets)
     if tids:  # target ids → names, under the legend
         names = "\n".join(f"{tid:>2}  {scene.targets[tid].name[:48]}" for tid in tids[:40])
         more = f"\n… {len(tids) - 40} more" if len(tids) > 40 else ""
         ax.text(1.02, 0.55, "targets (true location):\n" + names + more, transform=ax.transAxes, fontsize=7,
                 va="top", ha="left", family="monospace")
-    diff = f", {scene.difficulty}" if scene.difficulty else ""
-    ax.set_title(f"{scene.name}{diff}: n = {scene.n} poses, k = {scene.k} locations, {len(tids)} targets",
-                 fontsize=10)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_aspect("equal")
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=dpi, bbox_inches="tight")
-    plt.close(fig)
-    return out
 
 
 def frame_index(scene: Scene, image: str | int) -> int:
