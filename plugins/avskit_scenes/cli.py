@@ -67,7 +67,7 @@ def generate(
     size = _resolution(resolution)
     if difficulty not in ("easy", "medium", "hard"):
         raise AvskitError(f"unknown difficulty {difficulty!r}; known: easy, medium, hard")
-    from .avd_writer import AVD_FOLDER_RE, SYNTHETIC_HOUSES
+    from .avd_names import AVD_FOLDER_RE, SYNTHETIC_HOUSES
 
     syn_name = f"{difficulty}-{seed}"
     root = Path(out).expanduser()
@@ -115,8 +115,8 @@ def default_folder(root: Path, scene_name: str) -> str:
     :data:`FIRST_GENERATED_HOUSE` (AvskitError when all are taken)."""
     import json
 
-    from .avd import META_FILE
-    from .avd_writer import AVD_FOLDER_RE, SYNTHETIC_HOUSES, synthetic_folder_name
+    from .avd_files import META_FILE
+    from .avd_names import AVD_FOLDER_RE, SYNTHETIC_HOUSES, synthetic_folder_name
 
     taken = set()
     if root.is_dir():
