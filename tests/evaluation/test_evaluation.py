@@ -161,7 +161,7 @@ def test_sigint_exits_130_cleanly(tmp_path, workers):
     env = fakes.subprocess_env()
     cmd = fakes.CLI + ["eval", "--out", str(out), "--scenes", "t_hard_1",
                        "--methods", METHOD_NEVER, "--detector", "t_noisy", "--detector-opt", "delay=0.005",
-                       "--plugin", PLUGIN, "--workers", workers]
+                       "--plugin", PLUGIN, "--workers", workers, "--no-progress"]  # stderr: the interrupt line only
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, preexec_fn=fakes.default_sigint)
     ep = out / "episodes.jsonl"
     deadline = time.time() + 60
