@@ -98,6 +98,7 @@ def test_sim_export_replays_sim_detections(tmp_path, scene):
     assert sim.default_calibration() is None and pc.default_calibration() is None
 
 
+@pytest.mark.heavy  # 8 s with tdid's detection cache warm, 1.5-3 min cold (912 frames x 14 targets)
 def test_tdid_export_replays_identical_records(tmp_path):
     pytest.importorskip("torch")
     out = export("tdid", tmp_path / "tdid_export", "--detector-opt", "threads=1")
