@@ -114,6 +114,11 @@ class SceneSource(Component):
 class Detector(Component):
     """Frame + target → scored boxes of that target (target-driven, like TDID)."""
 
+    def prepare(self, scene: "Scene") -> None:
+        """Called once per scene before any episode runs (``eval`` and ``search``): check
+        what the detector needs of the scene (files, classes, images) and raise a one-line
+        :class:`~avskit.errors.AvskitError` if it cannot run on it."""
+
     def reset(self, scene: "Scene", target: "Target", rng: np.random.Generator) -> None:
         """Called once per episode before the first ``detect``."""
 

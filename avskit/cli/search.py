@@ -87,6 +87,7 @@ def search(
     from rich.console import Console
 
     from avskit.api import build_components, load_scene
+    from avskit.run.checks import call
     from avskit.run.episode import episode_seed, run_episode
     from avskit.results.metrics import summarise
     from avskit.cli.progress import episode_progress
@@ -104,6 +105,7 @@ def search(
     spec, comps = build_components(method, detector=detector, belief=belief, termination=termination,
                                    docking=docking, planner=planner, options=opts, labels=labels)
     sc = load_scene(scene, dataset_root)
+    call("detector", comps.detector, "prepare", sc)  # a detector that cannot run here: one line now
     pairs = _episode_list(sc, target, start, episodes, seed)
     prov = provenance(spec, detector, comps)
     records = []

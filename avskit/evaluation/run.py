@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Callable
 
 from avskit.errors import AvskitError
+from avskit.run.checks import call
 from avskit.runtime.fileio import json_default
 from avskit.interfaces import PRESET_SLOTS
 from avskit.evaluation.config import EvalConfig, fingerprint_conflicts, component_providers, package_versions, config_ids
@@ -220,8 +221,9 @@ def _plan_run(config: EvalConfig) -> tuple[list, dict, dict]:
 
     register_plugin_modules(config.plugins)
     plans = plan_methods(config)
+    built = {p.label: p.build() for p in plans}
     described = {p.label: {"parts": {k: getattr(p.spec, k) for k in PRESET_SLOTS},
-                           "components": p.build().describe()} for p in plans}
+                           "components": built[p.label].describe()} for p in plans}
     if config.policies:  # learned policies: one more row each (avskit.evaluation.policies)
         from avskit.evaluation.policies import plan_policies
 
@@ -235,6 +237,9 @@ def _plan_run(config: EvalConfig) -> tuple[list, dict, dict]:
     for p in plans:
         if hasattr(p, "check"):
             p.check(next(iter(scenes.values())))
+    for comps in built.values():  # a detector that cannot run on a scene says so before any episode
+        for sc in scenes.values():
+            call("detector", comps.detector, "prepare", sc)
     return plans, described, scenes
 
 
