@@ -251,6 +251,9 @@ class SyntheticSource(SceneSource):
                 return load_npz(path)
             except Exception:  # truncated / old cache: regenerate
                 pass
+        from avskit.runtime.progress import stage
+
+        stage(f"generating scene {name} (first use only; cached in {path.parent})")
         scene = generate(name)
         try:
             save_npz(scene, path)
@@ -273,12 +276,18 @@ class SyntheticSource(SceneSource):
         if (sd / "annotations.json").exists():
             back = self._read_cached_folder(name, sd)
         if back is None:
-            with _generation_lock(sd.parent, name):
-                _remove_stale_temporaries(sd.parent, name)
-                if (sd / "annotations.json").exists():  # another process generated it meanwhile
-                    back = self._read_cached_folder(name, sd)
-                if back is None:
-                    back = self._generate_into_cache(name, sd)
+            try:
+                with _generation_lock(sd.parent, name):
+                    _remove_stale_temporaries(sd.parent, name)
+                    if (sd / "annotations.json").exists():  # another process generated it meanwhile
+                        back = self._read_cached_folder(name, sd)
+                    if back is None:
+                        back = self._generate_into_cache(name, sd)
+            except PermissionError as exc:
+                from avskit.errors import DatasetError
+
+                raise DatasetError(f"cannot write the scene cache {sd.parent} to generate {name} "
+                                   f"({exc.strerror or exc}): set AVSKIT_CACHE to a writable folder") from None
         back.meta["layout"] = self._cached_layout(name, sd)
         return back
 
@@ -302,12 +311,16 @@ class SyntheticSource(SceneSource):
     def _generate_into_cache(self, name: str, sd: Path):
         from .layout import layout_to_dict
 
+        from avskit.runtime.progress import stage
+
         write_scene, load_scene_folder = _avd_io()
+        stage(f"generating benchmark scene {name} (first use only: about a minute; cached in {sd.parent})")
         scene = generate(name)
         sd.parent.mkdir(parents=True, exist_ok=True)
         with atomic_write(sd.parent / f"{name}.layout.json") as tmp:
             tmp.write_text(json.dumps(layout_to_dict(scene.meta["layout"])))
         write_scene(scene, sd, image_size=BENCHMARK_IMAGE_SIZE)
+        stage(f"{name}: floor map and visibility from the written depth images")
         back = load_scene_folder(sd)  # builds and caches map + L next to the scene
         self._write_info(name, back)
         return back
