@@ -98,6 +98,14 @@ class Progress:
         elif now - self.last_line >= settings.interval:
             self._line(now)
 
+    def report(self, done: int, total: int | None = None) -> None:
+        """Set the count (a ``progress(done, total)`` callback of code that counts itself)."""
+        if total is not None and total != self.total:
+            self.total = total
+            if self.bar is not None:
+                self.bar.update(self.task, total=total)
+        self.advance(done - self.done)
+
     def _rate(self, now: float) -> str:
         elapsed = max(now - self.t0, 1e-9)
         return f"{self.done / elapsed:.2f} {self.unit}" if self.done else ""

@@ -241,7 +241,8 @@ class AVDSource(SceneSource):
             raise DatasetError("avd: no dataset root given (-o root=DIR / --dataset-root DIR)")
         root = Path(self.options.root).expanduser()
         if not root.is_dir():
-            raise DatasetError(f"avd: dataset root {root} does not exist")
+            raise DatasetError(f"avd: dataset root {root} " + ("is a file, not a folder of scene folders"
+                                                               if root.exists() else "does not exist"))
         return root
 
     def scene_names(self) -> list[str]:

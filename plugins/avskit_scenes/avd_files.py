@@ -9,6 +9,8 @@ image name of an RGB image, and the Scene's full-resolution boxes from the annot
 """
 from __future__ import annotations
 
+import math
+
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -85,6 +87,14 @@ def read_cameras_txt(path: Path) -> Camera:
                 fx, fy, cx, cy = (float(v) for v in tok[4:8])
         except (IndexError, ValueError):
             raise DatasetError(f"{path}: line {no} is not 'ID MODEL WIDTH HEIGHT fx fy cx cy ...'") from None
+        if w <= 0 or h <= 0:
+            raise DatasetError(f"{path}: line {no}: the image size must be positive, got {w} x {h}")
+        for label, v in (("fx", fx), ("fy", fy)):
+            if not (math.isfinite(v) and v > 0):
+                raise DatasetError(f"{path}: line {no}: the focal length {label} must be a positive number, got {v}")
+        for label, v in (("cx", cx), ("cy", cy)):
+            if not math.isfinite(v):
+                raise DatasetError(f"{path}: line {no}: the principal point {label} must be a finite number, got {v}")
         return Camera(w, h, fx, fy, cx, cy)
     raise DatasetError(f"{path}: no camera line")
 

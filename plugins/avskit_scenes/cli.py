@@ -86,22 +86,16 @@ def generate(
     from avskit.runtime.fileio import check_output
 
     check_output(target, folder=True)  # before generating
-    from rich.console import Console
-
-    err = Console(stderr=True)
     import copy
+
+    from avskit.runtime.progress import Progress
 
     # a shallow copy: the writer must not touch the source's memoised Scene
     scene = copy.copy(source("synthetic").load(syn_name))
     from .avd_writer import write_scene
 
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
-    with Progress(TextColumn("[bold]writing"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                  console=err, disable=not err.is_terminal) as prog:
-        task = prog.add_task("images", total=scene.n)
-        path = write_scene(scene, target, image_size=size, overwrite=overwrite, workers=2,
-                           progress=lambda done, total: prog.update(task, completed=done))
+    with Progress("writing images", scene.n, unit="images/s") as prog:
+        path = write_scene(scene, target, image_size=size, overwrite=overwrite, workers=2, progress=prog.report)
     typer.echo(f"wrote {path} ({syn_name}: {scene.n} images at {size[0]}x{size[1]}, {len(scene.targets)} targets)")
 
 
@@ -136,6 +130,10 @@ def default_folder(root: Path, scene_name: str) -> str:
                       "taken; pass --name Home_9NN_S with a free scan digit S")
 
 
+#: picture formats ``scenes show`` writes (matplotlib's, by file name)
+IMAGE_SUFFIXES = (".png", ".pdf", ".svg")
+
+
 def show(
     scene: str = typer.Argument(..., help="Scene name (synthetic or AVD with --dataset-root) or a scene folder."),
     out: Path = typer.Option(..., "--out", help="PNG to write."),
@@ -146,10 +144,15 @@ def show(
 ) -> None:
     """Draw the top-down map (like the paper's Fig. 4) or, with --frame, one RGB-D frame with GT boxes."""
     from avskit.runtime.fileio import check_output
+    from avskit.runtime.progress import stage
 
     from .show import draw_frame, draw_map
 
+    if out.suffix.lower() not in IMAGE_SUFFIXES:
+        raise AvskitError(f"--out {out}: the picture is written as PNG, PDF or SVG; give a name ending in "
+                          + ", ".join(IMAGE_SUFFIXES))
     check_output(out)
+    stage(f"loading scene {scene}")
     sc = resolve_scene(scene, dataset_root)
     if frame is not None:
         path = draw_frame(sc, frame, out)

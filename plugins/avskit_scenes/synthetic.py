@@ -311,7 +311,7 @@ class SyntheticSource(SceneSource):
     def _generate_into_cache(self, name: str, sd: Path):
         from .layout import layout_to_dict
 
-        from avskit.runtime.progress import stage
+        from avskit.runtime.progress import Progress, stage
 
         write_scene, load_scene_folder = _avd_io()
         stage(f"generating benchmark scene {name} (first use only: about a minute; cached in {sd.parent})")
@@ -319,7 +319,8 @@ class SyntheticSource(SceneSource):
         sd.parent.mkdir(parents=True, exist_ok=True)
         with atomic_write(sd.parent / f"{name}.layout.json") as tmp:
             tmp.write_text(json.dumps(layout_to_dict(scene.meta["layout"])))
-        write_scene(scene, sd, image_size=BENCHMARK_IMAGE_SIZE)
+        with Progress(f"rendering {name}", scene.n, unit="images/s") as prog:
+            write_scene(scene, sd, image_size=BENCHMARK_IMAGE_SIZE, progress=prog.report)
         stage(f"{name}: floor map and visibility from the written depth images")
         back = load_scene_folder(sd)  # builds and caches map + L next to the scene
         self._write_info(name, back)
