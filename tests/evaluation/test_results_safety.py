@@ -241,13 +241,29 @@ def test_bad_calibration_file_in_eval_and_search(tmp_path, bad_calibrations):
         assert expect[name] in _one_line_error(res)
 
 
+def _memory_cap(nbytes: int = 4 << 30):
+    """A child's address space limit: a runaway read of /dev/full (endless zeros) must end in
+    a MemoryError there, not take the test run and the machine with it."""
+    import resource
+
+    def cap():
+        fx.default_sigint()
+        resource.setrlimit(resource.RLIMIT_AS, (nbytes, nbytes))
+
+    return cap
+
+
 def test_full_disk_is_one_line_and_run_json_is_final(tmp_path):
     out = tmp_path / "o"
     out.mkdir()
-    os.symlink("/dev/full", out / "episodes.jsonl")  # every write: ENOSPC, from the kernel
-    res = CliRunner().invoke(fx.cli_app(), _eval_args(out, "--workers", "1", "--max-episodes", "1"))
-    line = _one_line_error(res)
-    assert "No space left on device" in line and "--resume" in line
+    os.symlink("/dev/full", out / "episodes.jsonl")  # every write: ENOSPC, from the kernel (reads: zeros)
+    proc = _spawn(out, "--workers", "1", "--max-episodes", "1", preexec_fn=_memory_cap())
+    _, err = proc.communicate(timeout=120)
+    err = err.decode()
+    assert proc.returncode == 2 and "Traceback" not in err, err
+    lines = [l for l in err.splitlines() if l.strip()]
+    assert len(lines) == 1, err
+    assert "No space left on device" in lines[0] and "--resume" in lines[0]
     run = json.loads((out / "run.json").read_text())["runs"][-1]
     assert run["status"].startswith("failed") and run["done"] == 0
 
