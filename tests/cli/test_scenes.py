@@ -119,8 +119,10 @@ def test_bad_scene_folder_is_one_line(dataset, tmp_path):
     r = runner.invoke(app, ["scenes", "show", SCENE, "--dataset-root", str(bad_root), "--out",
                             str(tmp_path / "m.png")])
     assert r.exit_code == 2
-    line = _err(r).strip()
-    assert "\n" not in line and "annotations.json" in line and "line 3" in line
+    err = _err(r)
+    errors = [line for line in err.splitlines() if line.startswith("error:")]  # beside progress lines
+    assert len(errors) == 1 and "Traceback" not in err, err
+    assert "annotations.json" in errors[0] and "line 3" in errors[0]
     assert not (tmp_path / "m.png").exists()
 
 

@@ -197,7 +197,7 @@ def test_cli_eval_and_report(tmp_path):
     (out / "summary.md").unlink()
     res = runner.invoke(fakes.cli_app(), ["report", str(out)])
     assert res.exit_code == 0, res.output
-    assert "Average" in (out / "summary.md").read_text()
+    assert "average over scenes" in (out / "summary.md").read_text()
     # user errors: unknown method, bad option
     res = runner.invoke(fakes.cli_app(), ["eval", "--out", str(tmp_path / "x"), "--scenes", "t_easy_1",
                                  "--methods", "pomp-bee", "--plugin", PLUGIN])

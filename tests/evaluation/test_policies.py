@@ -92,11 +92,12 @@ def test_policies_run_on_the_methods_episodes_and_appear_in_the_report(tmp_path,
     assert all(r["exit_reason"] in ("stop", "step_limit", "illegal_move") for r in recs if r["method"] == "walker")
     run = json.loads((out / "run.json").read_text())
     assert run["config"]["methods"]["oracle"]["policy"].endswith("my_policies.py:oracle")
-    # avskit report: one table with the policies beside the method
+    # avskit report: the policies in columns beside the method, in every metric's table
     res = CliRunner().invoke(app, ["report", str(out), "--no-plots"])
     assert res.exit_code == 0, res.output
-    header = next(line for line in (out / "summary.md").read_text().splitlines() if line.startswith("| Difficulty"))
-    assert "random SR" in header and "walker SR" in header and "oracle SR" in header
+    headers = [line for line in (out / "summary.md").read_text().splitlines() if line.startswith("| Difficulty")]
+    assert len(headers) == 3  # SR, SPL, APL
+    assert all([c.strip() for c in h.strip("|").split("|")][-3:] == ["random", "walker", "oracle"] for h in headers)
     # the same episodes again, in this process: identical records (seeded per episode)
     out1 = tmp_path / "ev1"
     assert _eval(out1, "--methods", "", "--policy", f"{policy_file}:walker", "--workers", "1").exit_code == 0

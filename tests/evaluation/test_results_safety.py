@@ -341,7 +341,7 @@ def test_sigint_right_after_the_last_episode(tmp_path):
     assert "summary written" in err.splitlines()[-1], err
     run = json.loads((out / "run.json").read_text())["runs"][-1]
     assert run["status"] == "finished" and run["done"] == total
-    assert "Average" in (out / "summary.md").read_text()
+    assert "average over scenes" in (out / "summary.md").read_text()
 
 
 def test_interrupt_once_raises_the_first_signal_and_holds_the_rest():
@@ -478,5 +478,5 @@ def test_sigint_as_eval_returns_still_writes_the_summary(tmp_path, monkeypatch):
     assert res.exit_code == 130, res.output
     last = res.output.strip().splitlines()[-1]
     assert "Traceback" not in res.output and "interrupted after the last episode" in last and "summary written" in last
-    assert "Average" in (out / "summary.md").read_text()
+    assert "average over scenes" in (out / "summary.md").read_text()
 

@@ -59,8 +59,17 @@ def test_error_breakdown():
 def test_markdown_and_csv(tmp_path):
     t = build_table(records(), DIFF, ["A", "B"])
     md = format_markdown(t)
-    assert "| easy | e1 | 3 | **0.67 ± 0.33** |" in md  # best SR of the row in bold
-    assert "**Average**" in md and "Failures by type" in md
+    assert "| easy | e1 | 3 | **0.67 ± 0.33** | 0.33 ± 0.33 |" in md  # best SR of the row in bold
+    # the average over scenes: (2/3 + 1/2) / 2 for A, (1/3 + 1) / 2 for B
+    assert "| **all** | **average over scenes** | 5 | 0.58 ± 0.30 | **0.67 ± 0.17** |" in md
+    assert "| all | pooled episodes | 5 | **0.60 ± 0.24** | **0.60 ± 0.24** |" in md  # a tie: both bold
+    sections = md.split("\n## ")
+    assert [s.split("\n")[0].split(" ")[0] for s in sections[1:]] == ["SR", "SPL", "APL", "Failures"]
+    apl = sections[3]
+    assert "| easy | e1 | 3 | 7.00 ± 3.00 | 5.00 |" in apl
+    values = [c for line in apl.splitlines() if line.startswith("| ") for c in line.strip("|").split("|")[3:]]
+    assert values and not any("**" in c for c in values)  # APL is not ranked: no bold value
+    assert "Failures by type" in md
     assert "| A | 5 | 2 (40.0%) | 1 (20.0%) | 1 (20.0%) | 0 (0.0%) |" in md
     rows = list(csv.DictReader(io.StringIO(format_csv(t))))
     r = next(x for x in rows if x["method"] == "A" and x["level"] == "scene" and x["scene"] == "e1")
@@ -73,7 +82,9 @@ def test_markdown_and_csv(tmp_path):
                                                                          "h1": {"difficulty": "hard"}}}}))
     table = write_summary(tmp_path)
     assert table.methods == ["B", "A"]
-    assert (tmp_path / "summary.md").read_text().count("| hard |") == 2  # scene row + Avg. row
+    written = (tmp_path / "summary.md").read_text()
+    assert written.count("| Difficulty | Scene | N | B | A |") == 3  # run.json's order, in each metric's table
+    assert written.count("| hard |") == 3  # one scene row per table; no average of a single scene
 
 
 def test_scene_without_successes_has_no_apl():
@@ -81,4 +92,6 @@ def test_scene_without_successes_has_no_apl():
     t = build_table(r, {"s": "easy"}, ["A"])
     c = row(t, "scene", "s").cells["A"]
     assert c.sr == 0 and math.isnan(c.apl) and c.spl == 0
-    assert "| easy | s | 2 | 0.00 ± 0.00 | – |" in format_markdown(t)
+    md = format_markdown(t)
+    assert "| easy | s | 2 | 0.00 ± 0.00 |" in md  # SR and SPL
+    assert "| easy | s | 2 | – |" in md.split("## APL")[1]
