@@ -12,7 +12,7 @@ class eval_progress:
     def __init__(self, total: int, methods: list[str], enabled: bool = True) -> None:
         self.n = {m: 0 for m in methods}
         self.ok = {m: 0 for m in methods}
-        self.progress = Progress("episodes", total, extra=self.running_sr, unit="ep/s", enabled=enabled)
+        self.progress = Progress("episodes", total, extra=self.running_sr, unit="ep/s", enabled=enabled, quiet_s=0)
 
     def running_sr(self) -> str:
         done = [m for m in self.n if self.n[m]]

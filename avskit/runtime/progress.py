@@ -53,13 +53,17 @@ class Progress:
     """Counted work: ``with Progress("episodes", total) as p: ... p.advance()``.
 
     ``extra()`` (optional) returns a short text shown after the counts (a running SR);
-    ``unit`` names what is counted in the rate (``ep/s``).
+    ``unit`` names what is counted in the rate (``ep/s``). Outside a terminal, work that
+    ends within ``quiet_s`` seconds prints nothing (0: a line at the start, for work that is
+    long by nature, such as an evaluation).
     """
 
     def __init__(self, label: str, total: int | None, *, extra: Callable[[], str] | None = None,
-                 unit: str = "/s", enabled: bool = True) -> None:
+                 unit: str = "/s", enabled: bool = True, quiet_s: float = 1.0) -> None:
         self.label, self.total, self.extra, self.unit = label, total, extra, unit
         self.enabled = enabled and not settings.quiet
+        self.quiet_s = quiet_s
+        self.lines = 0
         self.done = 0
         self.t0 = time.monotonic()
         self.last_line = self.t0
@@ -71,7 +75,7 @@ class Progress:
             return self
         if sys.stderr.isatty():
             self._start_bar()
-        else:
+        elif self.quiet_s <= 0:
             self._line()
         return self
 
@@ -95,7 +99,8 @@ class Progress:
         now = time.monotonic()
         if self.bar is not None:
             self.bar.update(self.task, advance=n, rate=self._rate(now), extra=self.extra() if self.extra else "")
-        elif now - self.last_line >= settings.interval:
+        elif (now - self.last_line >= settings.interval if self.lines
+              else now - self.t0 >= min(self.quiet_s, settings.interval) and self.quiet_s > 0):
             self._line(now)
 
     def report(self, done: int, total: int | None = None) -> None:
@@ -113,6 +118,7 @@ class Progress:
     def _line(self, now: float | None = None, final: bool = False) -> None:
         now = time.monotonic() if now is None else now
         self.last_line = now
+        self.lines += 1
         elapsed = now - self.t0
         parts = [f"{self.done}/{self.total}" if self.total else str(self.done)]
         if self.total and self.done:
@@ -131,6 +137,6 @@ class Progress:
     def __exit__(self, *exc) -> bool:
         if self.bar is not None:
             self.bar.__exit__(*exc)
-        elif self.enabled:
+        elif self.enabled and (self.lines or time.monotonic() - self.t0 >= self.quiet_s):
             self._line(final=True)
         return False

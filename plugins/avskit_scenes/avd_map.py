@@ -26,11 +26,17 @@ if TYPE_CHECKING:
 
 def build_map(frames: AVDFrames, poses: np.ndarray, camera: Camera, fmp, vis_kw: dict):
     """Floor map (:func:`avskit.scene.floor_map.floor_map_from_depth`), candidate locations and L."""
+    from avskit.runtime.progress import Progress
     from avskit.scene.floor_map import candidate_locations, floor_map_from_depth
     from avskit.scene.visibility import compute_visibility
 
-    depths = (frames.depth(i) for i in range(len(poses)))
-    grid = floor_map_from_depth(depths, poses, camera, fmp)
+    with Progress(f"floor map of {frames.scene_dir.name} from depth", len(poses), unit="images/s") as prog:
+        def depths():
+            for i in range(len(poses)):
+                yield frames.depth(i)
+                prog.advance()
+
+        grid = floor_map_from_depth(depths(), poses, camera, fmp)
     locations = np.asarray(candidate_locations(grid), dtype=np.float64).reshape(-1, 2)
     if locations.shape[0] == 0:
         raise DatasetError(f"scene {frames.scene_dir.name!r}: the floor map has no candidate cell")

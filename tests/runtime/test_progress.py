@@ -10,7 +10,7 @@ from avskit.runtime import progress
 
 def test_plain_lines_when_stderr_is_not_a_terminal(capsys, monkeypatch):
     monkeypatch.setattr(progress.settings, "interval", 0.0)
-    with progress.Progress("frames", 4, extra=lambda: "SR 0.50", unit="frames/s") as p:
+    with progress.Progress("frames", 4, extra=lambda: "SR 0.50", unit="frames/s", quiet_s=0) as p:
         for _ in range(4):
             p.advance()
     lines = capsys.readouterr().err.splitlines()
@@ -21,10 +21,23 @@ def test_plain_lines_when_stderr_is_not_a_terminal(capsys, monkeypatch):
 
 def test_lines_come_at_the_interval(capsys, monkeypatch):
     monkeypatch.setattr(progress.settings, "interval", 3600.0)
-    with progress.Progress("episodes", 100) as p:
+    with progress.Progress("episodes", 100, quiet_s=0) as p:
         for _ in range(100):
             p.advance()
     assert len(capsys.readouterr().err.splitlines()) == 2  # the start and the end
+
+
+def test_quick_work_prints_nothing_and_slow_work_starts_printing(capsys, monkeypatch):
+    with progress.Progress("frames", 3) as p:
+        p.advance(3)
+    assert capsys.readouterr().err == ""
+    clock = iter([0.0, 0.0, 0.5, 2.0, 2.0, 2.0, 2.0])
+    monkeypatch.setattr(progress.time, "monotonic", lambda: next(clock))
+    with progress.Progress("frames", 3) as p:
+        p.advance()  # 0.5 s: quiet
+        p.advance()  # 2 s: the first line
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[0].startswith("avskit: frames 2/3") and lines[-1].startswith("avskit: frames 2/3")
 
 
 def test_quiet_shows_nothing(capsys, monkeypatch):
