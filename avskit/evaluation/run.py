@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import stat
 import shutil
 import sys
 import time
@@ -346,11 +347,22 @@ class _Execution:
 
 def _lines_since(path: Path, offset: int, fallback: int) -> int:
     """Complete lines appended to ``path`` after byte ``offset``: the episodes this run saved,
-    counted on disk (an interrupt between a line's write and its count cannot skew it)."""
+    counted on disk (an interrupt between a line's write and its count cannot skew it).
+    ``fallback`` when ``path`` is not a regular file (a device) or cannot be read."""
     try:
         with open(path, "rb") as f:
+            st = os.fstat(f.fileno())
+            if not stat.S_ISREG(st.st_mode):
+                return fallback
             f.seek(offset)
-            return f.read().count(b"\n")
+            left, lines = max(0, st.st_size - offset), 0
+            while left > 0:
+                chunk = f.read(min(left, 1 << 20))
+                if not chunk:
+                    break
+                lines += chunk.count(b"\n")
+                left -= len(chunk)
+            return lines
     except OSError:
         return fallback
 
