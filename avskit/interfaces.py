@@ -12,7 +12,7 @@ episode's ``numpy.random.Generator``.
 """
 from __future__ import annotations
 
-from abc import abstractmethod
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, ClassVar, Iterable, Protocol
 
@@ -27,7 +27,7 @@ if TYPE_CHECKING:
 SCORE_THRESHOLD = 0.9
 
 
-class Component:
+class Component(ABC):
     """Base of all components: a name, documented options, an instance per episode set."""
 
     name: ClassVar[str] = ""

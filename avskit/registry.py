@@ -221,6 +221,9 @@ class Registry:
                 problem = f"{cls!r} is not a subclass of {base.__name__}"
             elif not cname or not isinstance(cname, str):
                 problem = f"{cls.__name__} has no name"
+            elif getattr(cls, "__abstractmethods__", None):
+                missing = ", ".join(sorted(cls.__abstractmethods__))
+                problem = f"{cls.__name__} does not implement {base.__name__}'s {missing}"
             elif ":" in cname or "+" in cname or "," in cname:
                 problem = f"{KIND_LABELS[kind]} name {cname!r} may not contain ':', '+' or ','"
             elif any(e.plugin == plugin for e in self.by_name[kind].get(cname, [])):
