@@ -23,6 +23,13 @@ Model, per (scene, target), at the 0.9 score threshold and IoU 0.5 (what
   confident FPs over the scene is ``recall·N_gt·(1 − precision)/precision`` (so that TP/(TP+FP)
   = precision), shared among all slots by weight. Each FP slot also produces a
   sub-threshold box with the same probability × ``low_fp_ratio``.
+* **Look-alikes** (``lookalikes`` > 0; off by default). Per (scene, target), that many
+  *other* object instances of the scene, drawn deterministically from (scene, target),
+  look like the target: whenever one is in view (its location in the FOV) it is reported
+  as the target with a confident score with probability ``lookalike_rate`` (q), in every
+  view independently, at its own map point — the repeated false positives of a learned
+  detector on a similar object (TDID's error structure), with knobs. They come on top of
+  the false positives above, so the measured precision is lower than ``precision``.
 * **Scores.** Confident ones: ``0.9 + 0.1·Beta`` (true boxes skewed high, false ones low);
   sub-threshold ones: uniform in [``low_score_min``, 0.9).
 * **Determinism.** ``reset`` draws a base seed from the episode's rng; each ``detect``
@@ -111,6 +118,8 @@ class SimDetector(Detector):
         max_place_slots: int = field(default=6, metadata={"min": 0, "help": "at most this many FOV locations per frame are FP places"})
         point_noise_m: float = field(default=0.05, metadata={"min": 0, "help": "std of the map point of a true detection (m)"})
         box_jitter: float = field(default=0.04, metadata={"min": 0, "max": 1, "help": "std of the box jitter as a fraction of its size"})
+        lookalikes: int = field(default=0, metadata={"min": 0, "max": 32, "help": "other object instances per target that the detector takes for it (0: none)"})
+        lookalike_rate: float = field(default=0.33, metadata={"min": 0, "max": 1, "help": "q: probability that a look-alike in view is reported as the target (confident), per view"})
         seed: int = field(default=0, metadata={"help": "base seed used when ``reset`` was not called"})
 
     def __init__(self, options=None) -> None:
@@ -183,9 +192,23 @@ class SimDetector(Detector):
         total_w = sum(w for per_pose in slots for _, w, _ in per_pose)
         expected_fp = recall * n_gt * (1.0 - precision) / precision
         per_weight = expected_fp / total_w if total_w > 0 else 0.0
-        m = {"scene": scene, "scale": scale, "per_weight": per_weight, "n_gt": n_gt, "slots": slots}
+        m = {"scene": scene, "scale": scale, "per_weight": per_weight, "n_gt": n_gt, "slots": slots,
+             "lookalikes": self.lookalikes_of(scene, target)}
         self._cache[key] = m
         return m
+
+    def lookalikes_of(self, scene, target) -> list:
+        """The ``lookalikes`` other targets of the scene that this detector takes for ``target``
+        (the same ones in every episode: drawn from the scene's name and the target's id)."""
+        import zlib
+
+        n = self.options.lookalikes
+        others = sorted(t for t in scene.targets if t != target.instance_id)
+        if n <= 0 or not others:
+            return []
+        rng = np.random.default_rng([zlib.crc32(scene.name.encode()), int(target.instance_id), 4099])
+        pick = rng.choice(len(others), size=min(n, len(others)), replace=False)
+        return [scene.targets[others[i]] for i in sorted(pick)]
 
     def _slots(self, scene, pose: int, target) -> list[tuple[tuple, float, tuple | None]]:
         """False-positive places in the frame of ``pose``: (box, weight, map point or None)."""
@@ -234,6 +257,23 @@ class SimDetector(Detector):
         return z
 
     # -- detection ---------------------------------------------------------------------
+    def _lookalike_detections(self, scene, pose: int, target, lookalikes: list, rng) -> list[Detection]:
+        """Each look-alike in view reported as ``target`` with probability ``lookalike_rate``."""
+        o = self.options
+        out = []
+        for other in lookalikes:
+            if not scene.L[pose, other.location]:
+                continue
+            fired = rng.random() < o.lookalike_rate
+            box = _lookalike_box(scene, pose, other) if fired else None
+            if box is None:
+                continue
+            score = 0.9 + 0.1 * rng.beta(2.0, 2.0) * 0.999
+            pt = (float(other.position[0]), float(other.position[1]))
+            out.append(Detection(_jitter(box, rng, o.box_jitter, scene.camera.width, scene.camera.height),
+                                 float(score), target.instance_id, pt, int(other.location)))
+        return out
+
     def detect(self, scene, pose, target):
         o = self.options
         m = self._model(scene, target)
@@ -257,6 +297,7 @@ class SimDetector(Detector):
                 point = target.position[:2] + rng.normal(0.0, o.point_noise_m, 2)
                 out.append(Detection(_jitter(b[:4], rng, o.box_jitter, W, H), float(score), tid,
                                      (float(point[0]), float(point[1])), _nearest(scene, point)))
+        out += self._lookalike_detections(scene, pose, target, m["lookalikes"], rng)
         q = m["per_weight"]
         if q <= 0:
             return out
@@ -272,6 +313,14 @@ class SimDetector(Detector):
             loc = _nearest(scene, pt) if pt is not None else -1
             out.append(Detection(_jitter(box, rng, o.box_jitter, W, H), float(score), tid, pt, loc))
         return out
+
+
+def _lookalike_box(scene, pose: int, other) -> tuple | None:
+    """The look-alike's own GT box in the frame, else its size projected at its position."""
+    b = scene.boxes_of(pose, other.instance_id)
+    if len(b):
+        return tuple(float(v) for v in b[0][:4])
+    return _place_box(scene, pose, other.position[:2], other, float(other.position[2]))
 
 
 def _solve_scale(w: np.ndarray, target_mean: float) -> float:

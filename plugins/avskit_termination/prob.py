@@ -41,7 +41,18 @@ misses: if the target is elsewhere, a look-alike that fired before stays silent 
 with probability 1 − ρ, so a miss near a place that fired is evidence (1 − r)/(1 − ρ)
 against it rather than 1 − r (the place is not worn down by the views in which a
 look-alike would have been silent too). ``repeats="independent"`` is the plain product
-of per-view likelihoods. What was measured and chosen is in ``docs/reproduction.md``.
+of per-view likelihoods.
+
+``repeats="lookalike"`` (avskit's extension, docs/design.md §7) models a look-alike
+instead of discounting it: every place m is either a look-alike (it fires, i.e. a
+detection lands within 0.5 m of it, with probability q = ρ whenever in view), or
+background (fires with b), with prior P(look-alike) = π; the target's place fires with
+r(d). Views are independent given the types, so the posterior is exact and O(k) per
+step: P(j | h) ∝ T_j / A_j, T_j = Π r^F (1 − r)^N over the views of j and
+A_j = π Π q^F (1 − q)^N + (1 − π) Π b^F (1 − b)^N (F / N: the views of j that fired /
+did not). The per-place fire rate u = f · n̄ / |F̄| away from the target (f the
+false-positive rate per frame, n̄ the mean number of places within 0.5 m, |F̄| the mean
+number of places in view) fixes π q + (1 − π) b = u, with b = ``background`` × u. What was measured and chosen is in ``docs/reproduction.md``.
 
 Scores (``scores=True``). A detection's score carries evidence: the calibration keeps a
 histogram of the scores of true and false positive observations, and the true-detection
@@ -89,7 +100,9 @@ from avskit.errors import OptionError
 from avskit.interfaces import Exit, Observation, TerminationRule
 
 MODELS = ("derived", "paper", "floor")
-REPEATS = ("sticky", "sticky-both", "independent")
+REPEATS = ("sticky", "sticky-both", "independent", "lookalike")
+#: q used by ``repeats=lookalike`` when the calibration has no repeat statistics
+DEFAULT_LOOKALIKE_RATE = 0.3
 #: used when the detector has no calibration and none is given (a weak, honest default)
 GENERIC_MODEL = DetectionModel(recall=0.5, fp_rate=0.05, sigma=0.3, source="avskit generic default")
 
@@ -107,6 +120,7 @@ class ProbTermination(TerminationRule):
         confidence: float = field(default=0.999, metadata={"min": 0, "max": 1, "help": "derived: posterior mass near a location in view that ends exploration"})
         merge_radius: float = field(default=0.5, metadata={"min": 0, "help": "derived: radius (m) within which posterior mass counts for one location"})
         repeats: str = field(default="sticky", metadata={"help": "derived: repeated false positives: sticky (a repeat detection's FP likelihood is the measured ρ), sticky-both (also a miss near a place that fired: (1 − r)/(1 − ρ)) or independent"})
+        background: float = field(default=0.1, metadata={"min": 0, "max": 1, "help": "repeats=lookalike: a background place's fire rate b as a fraction of the mean per-place rate u"})
         scores: bool = field(default=True, metadata={"help": "derived: weigh a detection by its calibrated score likelihood ratio"})
         exit: str = field(default="", metadata={"help": "exit rule: posterior (``confidence``; derived's default) or tau (paper's c/k)"})
         deadline: int = field(default=150, metadata={"min": 0, "help": "after this many real moves without an exit, exit at the most probable location (so that the move limit is not spent searching; 0 = never)"})
@@ -163,6 +177,8 @@ class ProbTermination(TerminationRule):
             self.near = (self._d2 <= o.merge_radius ** 2).astype(float)
             self._most_near = int(self.near.sum(axis=1).max())  # the largest neighbourhood
             self.repeat_near = self._d2 <= REPEAT_RADIUS ** 2
+            if o.repeats == "lookalike":
+                self._reset_lookalike(scene)
         else:
             self.sigma = o.sigma if o.sigma is not None else 0.3
             self._d2 = None
@@ -174,6 +190,47 @@ class ProbTermination(TerminationRule):
                 self.f1, self.f1_source = float(detector.default_f1), f"detector {detector.name} default"
             else:
                 self.f1, self.f1_source = DEFAULT_F1, "avskit default"
+
+    def _reset_lookalike(self, scene) -> None:
+        """Per-place log evidence for ``repeats=lookalike`` and the model's q, b, π."""
+        o = self.options
+        views = scene.L.sum(axis=1)
+        mean_view = float(views[views > 0].mean()) if (views > 0).any() else 1.0
+        mean_near = float(self.repeat_near.sum(axis=1).mean())
+        u = min(0.5, self.dm.fp_rate * mean_near / max(mean_view, 1.0))
+        self.q = float(np.clip(self.dm.repeat if self.dm.repeat is not None else DEFAULT_LOOKALIKE_RATE, 1e-6, 1 - 1e-6))
+        self.b = max(o.background * u, 1e-9)
+        self.pi = float(np.clip((u - self.b) / max(self.q - self.b, 1e-9), 1e-6, 0.5))
+        self.log_t = np.zeros(self.k)  # Σ over views of j: log r or log(1 − r)
+        self.log_la = np.zeros(self.k)  # Σ log q or log(1 − q)
+        self.log_bg = np.zeros(self.k)  # Σ log b or log(1 − b)
+
+    def _update_lookalike(self, obs) -> None:
+        """The exact posterior of the look-alike model after one more view (class docstring)."""
+        fov = obs.fov
+        fired = np.zeros(self.k, dtype=bool)
+        if obs.detected:
+            fired = self.repeat_near[int(obs.detections[0].location)] & fov
+        r = np.clip(self.recall_in_view(obs), 1e-6, 1 - 1e-6)
+        miss = fov & ~fired
+        self.log_t[fired] += np.log(r[fired])
+        self.log_t[miss] += np.log1p(-r[miss])
+        self.log_la[fired] += np.log(self.q)
+        self.log_la[miss] += np.log1p(-self.q)
+        self.log_bg[fired] += np.log(self.b)
+        self.log_bg[miss] += np.log1p(-self.b)
+        log_a = np.logaddexp(np.log(self.pi) + self.log_la, np.log1p(-self.pi) + self.log_bg)
+        log_r = self.log_t - log_a
+        post = np.exp(log_r - log_r.max())
+        post /= post.sum()
+        self.D = post / np.maximum(self.R, 1e-300)
+        self.D /= self.D.sum()
+        self.R = post
+
+    def lookalike_probability(self) -> np.ndarray:
+        """P(place m is a look-alike | h) for every m (``repeats=lookalike``)."""
+        la = np.log(self.pi) + self.log_la
+        return np.exp(la - np.logaddexp(la, np.log1p(-self.pi) + self.log_bg))
 
     def _derived_model(self, calib, target, detector) -> DetectionModel:
         o = self.options
@@ -256,6 +313,10 @@ class ProbTermination(TerminationRule):
 
     # -- the step ----------------------------------------------------------------------
     def update(self, obs):
+        if self.options.model == "derived" and self.options.repeats == "lookalike":
+            self._update_lookalike(obs)
+            self.near_fired |= self.repeat_near[int(obs.detections[0].location)] if obs.detected else False
+            return self._exit(obs)
         self.D = self.observation_vector(obs)
         post = self.R * self.D
         total = post.sum()
@@ -309,6 +370,8 @@ class ProbTermination(TerminationRule):
         if getattr(self, "dm", None) is not None and self.options.model == "derived":
             d["detection_model"] = {"recall": self.dm.recall, "fp_rate": self.dm.fp_rate, "sigma": self.sigma,
                                     "repeat": self.dm.repeat, "source": self.dm.source}
+            if self.options.repeats == "lookalike" and getattr(self, "pi", None) is not None:
+                d["detection_model"].update(lookalike_rate=self.q, background_rate=self.b, lookalike_prior=self.pi)
         elif getattr(self, "f1", None) is not None:
             d["f1"], d["f1_source"] = self.f1, self.f1_source
         return d
