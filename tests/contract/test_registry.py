@@ -44,6 +44,12 @@ def test_duplicate_and_wrong_base_are_refused():
     class Dup(BeliefUpdater):
         name = "explore"
 
+        def reset(self, scene, first, rng):
+            return None
+
+        def update(self, step, rng):
+            return None
+
     class NotADetector:
         name = "bogus"
 
