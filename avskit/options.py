@@ -35,8 +35,12 @@ class OptionInfo:
 
 def _type_name(typ: Any) -> str:
     """``int``, ``float | None``, ``tuple[int, ...]``: how ``avskit plugins`` shows a type."""
+    if typ is type(None):
+        return "None"
     if isinstance(typ, type) and not typing.get_args(typ):
         return typ.__name__
+    if _is_union(typ):  # Optional[float] and float | None read the same
+        return " | ".join(_type_name(a) for a in typing.get_args(typ))
     return str(typ).replace("typing.", "").replace("NoneType", "None")
 
 
