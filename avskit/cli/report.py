@@ -24,7 +24,10 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="Print the summary as JSON on stdout."),
     ) -> None:
         """Rebuild summary.md / summary.csv (and the figures) from OUTDIR/episodes.jsonl."""
-        if not (outdir / "episodes.jsonl").is_file():
+        episodes = outdir / "episodes.jsonl"
+        if episodes.is_dir():
+            raise AvskitError(f"{episodes} is a folder, not an eval's episodes file")
+        if not episodes.is_file():
             raise AvskitError(f"{outdir} has no episodes.jsonl (run avskit eval --out {outdir} first)")
         write_report(outdir, plots, as_json, None)
 

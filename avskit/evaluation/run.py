@@ -19,6 +19,7 @@ from typing import Callable
 
 from avskit.errors import AvskitError
 from avskit.run.checks import call
+from avskit.runtime.progress import Progress
 from avskit.runtime.fileio import json_default
 from avskit.interfaces import PRESET_SLOTS
 from avskit.evaluation.config import EvalConfig, fingerprint_conflicts, component_providers, package_versions, config_ids
@@ -232,9 +233,11 @@ def _plan_run(config: EvalConfig) -> tuple[list, dict, dict]:
         described.update({p.label: p.describe() for p in policy_plans})
         plans = plans + policy_plans
     scenes = {}
-    for name in config.scenes:
-        sc = load_scene(name, config.dataset_root)
-        scenes[sc.name] = sc
+    with Progress("loading scenes", len(config.scenes), unit="scenes/s") as prog:
+        for name in config.scenes:
+            sc = load_scene(name, config.dataset_root)
+            scenes[sc.name] = sc
+            prog.advance()
     for p in plans:
         if hasattr(p, "check"):
             p.check(next(iter(scenes.values())))
