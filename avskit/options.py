@@ -31,6 +31,8 @@ class OptionInfo:
     type: str
     default: Any
     help: str
+    #: the values it accepts beyond its type (``1..16777216``, ``≥ 0``; "" if any)
+    range: str = ""
 
 
 def _type_name(typ: Any) -> str:
@@ -158,8 +160,9 @@ def option_infos(cls: type) -> list[OptionInfo]:
         else:
             default = None
         typ = hints.get(f.name, f.type)
+        meta = f.metadata or {}
         out.append(OptionInfo(f.name, _type_name(typ) if not isinstance(typ, str) else typ, default,
-                              str(f.metadata.get("help", "")) if f.metadata else ""))
+                              str(meta.get("help", "")), range_text(meta)))
     return out
 
 
@@ -201,6 +204,16 @@ def parse_options(cls: type, values: dict[str, Any], labels: Mapping[str, str] |
         return opt_cls(**kwargs)
     except (TypeError, ValueError) as exc:
         raise OptionError(f"bad options for {who}: {exc}") from None
+
+
+def range_text(metadata: Mapping[str, Any]) -> str:
+    """``1..16777216``, ``≥ 0``, ``≤ 1`` or "" from an option's ``min`` / ``max`` metadata."""
+    lo, hi = metadata.get("min"), metadata.get("max")
+    if lo is not None and hi is not None:
+        return f"{lo}..{hi}"
+    if lo is not None:
+        return f"≥ {lo}"
+    return f"≤ {hi}" if hi is not None else ""
 
 
 #: the largest integer option value (numba kernels take int64)

@@ -77,7 +77,7 @@ def component_rows() -> list[dict]:
                          "plugin": e.plugin, "distribution": e.distribution, "version": e.version,
                          "status": status, "summary": getattr(e.cls, "summary", ""),
                          "options": [{"name": o.name, "type": o.type, "default": to_jsonable(o.default),
-                                      "help": o.help} for o in option_infos(e.cls)]})
+                                      "range": o.range, "help": o.help} for o in option_infos(e.cls)]})
     return rows
 
 
@@ -149,10 +149,10 @@ def print_component(console, r: dict) -> None:
     slot = {"scene source": "", "detector": "detector"}.get(r["kind"], r["kind"])
     title = f"options (--{slot}-opt NAME=VALUE or -o {slot}.NAME=VALUE)" if slot else "options"
     table = Table(title=title)
-    for col in ("option", "type", "default", "help"):
+    for col in ("option", "type", "default", "range", "help"):
         table.add_column(col, overflow="fold")
     for o in r["options"]:
-        table.add_row(o["name"], escape(o["type"]), escape(repr(o["default"])), escape(o["help"]))
+        table.add_row(o["name"], escape(o["type"]), escape(repr(o["default"])), escape(o["range"]), escape(o["help"]))
     console.print(table)
 
 
