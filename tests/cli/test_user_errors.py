@@ -88,8 +88,9 @@ def test_plugins_unknown_name_suggests_one():
 def test_plugins_fits_one_screen_and_names_show_options():
     res = CliRunner().invoke(app, ["plugins"])
     assert res.exit_code == 0 and len(res.output.splitlines()) <= 60
-    res = CliRunner().invoke(app, ["plugins", "pomcp"])
-    assert res.exit_code == 0 and "n_sims" in res.output and "ucb_c" in res.output
+    res = CliRunner().invoke(app, ["plugins", "pomcp", "--json"])
+    opts = {o["name"]: o for o in json.loads(res.output)[0]["options"]}
+    assert res.exit_code == 0 and opts["n_sims"]["range"] == "1..16777216" and opts["ucb_c"]["range"] == "≥ 0"
 
 
 def test_version_and_whole_command_summaries():
