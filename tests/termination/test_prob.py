@@ -25,7 +25,7 @@ def det_at(scene, pose, loc):
     return Observation(pose, (Detection((0, 0, 5, 5), 0.95, 1, p, loc),), scene.L[pose])
 
 
-# --------------------------------------------------------------------------- floor (avskit 0.1)
+# --------------------------------------------------------------------------- floor model
 def test_R_stays_a_distribution_and_moves_the_right_way(tiny_scene):
     pd = make_pd(tiny_scene, model="floor", f1=0.7)
     fov = tiny_scene.L[0]
