@@ -141,16 +141,22 @@ def parse_detections(data, path: Path) -> DetectionsFile:
 
 
 def _number(v) -> bool:
+    """A finite real number (not a bool); JSON's floats and ints take the fast path."""
+    t = type(v)
+    if t is float:
+        return math.isfinite(v)
+    if t is int:
+        return True
     return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
 
 
 def _check_row(where: str, x0, y0, x1, y1, score, cls) -> None:
-    if not all(_number(v) for v in (x0, y0, x1, y1)) or x1 < x0 or y1 < y0:
+    if not (_number(x0) and _number(y0) and _number(x1) and _number(y1)) or x1 < x0 or y1 < y0:
         raise PrecomputedError(f"{where}: malformed box {[x0, y0, x1, y1]!r}; expected four finite numbers "
                                "xmin ≤ xmax, ymin ≤ ymax (pixels of the stored image)")
     if not _number(score) or not 0.0 <= score <= 1.0:
         raise PrecomputedError(f"{where}: score {score!r} is not a finite number in [0, 1]")
-    if isinstance(cls, bool) or not isinstance(cls, numbers.Integral) or cls < 1:
+    if type(cls) is not int and (isinstance(cls, bool) or not isinstance(cls, numbers.Integral)) or cls < 1:
         raise PrecomputedError(f"{where}: class {cls!r} is not a positive integer (a target's instance id)")
 
 
@@ -311,8 +317,10 @@ class PrecomputedDetector(Detector):
             raise OptionError("the precomputed detector needs file=PATH (--detector-opt file=dets.json): a "
                               "detections file or a folder of <scene>.json files")
         self._paths = files_of(self.options.file)
-        # every file parsed and checked now, before any episode (cheap after the first time)
-        self._files = {key: read_detections_file(p) for key, p in self._paths.items()}
+        # one file: parsed and checked now; a folder's per-scene files when their scene is
+        # first prepared (the runner prepares every scene before any episode, so a bad file
+        # still stops the run before it starts, and a worker parses only its own scenes)
+        self._files = {None: read_detections_file(self._paths[None])} if None in self._paths else {}
         self._last: tuple = (None, {})
 
     def default_calibration(self):
@@ -320,7 +328,8 @@ class PrecomputedDetector(Detector):
         the file), if it exists: the source detector's, copied there by the export."""
         if self.options.calibration:
             return self.options.calibration
-        for f in self._files.values():
+        files = self._files.values() if self._files else [self._parsed(next(iter(self._paths)))]
+        for f in files:
             if f.calibration:
                 p = Path(f.calibration)
                 p = p if p.is_absolute() else f.path.parent / p
@@ -332,11 +341,16 @@ class PrecomputedDetector(Detector):
         """The file that holds ``scene``'s detections (PrecomputedError if none does)."""
         if None in self._files:
             return self._files[None]
-        f = self._files.get(scene.name)
-        if f is None:
-            have = ", ".join(sorted(self._files))
+        if scene.name not in self._paths:
+            have = ", ".join(sorted(self._paths))
             raise PrecomputedError(f"detections folder {self.options.file} has no {scene.name}.json "
                                    f"(it has: {have})")
+        return self._parsed(scene.name)
+
+    def _parsed(self, key) -> DetectionsFile:
+        f = self._files.get(key)
+        if f is None:
+            f = self._files[key] = read_detections_file(self._paths[key])
         return f
 
     def prepare(self, scene) -> None:
@@ -369,6 +383,5 @@ class PrecomputedDetector(Detector):
 
     def describe(self) -> dict:
         d = super().describe()
-        d["files"] = {str(k): str(f.path) for k, f in self._files.items()}
-        d["detections"] = sum(f.n_detections for f in self._files.values())
+        d["files"] = {str(k): str(p) for k, p in self._paths.items()}
         return d
