@@ -50,6 +50,7 @@ every method's detector of an evaluation, and every scene's later use, share one
 """
 from __future__ import annotations
 
+import gc
 import math
 import numbers
 from dataclasses import dataclass, field
@@ -369,6 +370,10 @@ class PrecomputedDetector(Detector):
         if len(_INDEXES) >= 64:
             _INDEXES.clear()
         _INDEXES[key] = (f, scene, idx)
+        # the parsed rows and the index are hundreds of thousands of long-lived objects: kept
+        # out of the cyclic garbage collector's full passes, which would scan them again and
+        # again while the episodes allocate
+        gc.freeze()
         return idx
 
     def reset(self, scene, target, rng) -> None:
