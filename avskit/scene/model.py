@@ -113,6 +113,14 @@ class FrameSource(Protocol):
     Images may be smaller than the Scene's ``camera`` (AVD users keep halved copies; the
     synthetic scenes are rendered small): boxes and intrinsics scale by
     ``W / camera.width`` and ``H / camera.height``.
+
+    Optional (not a member of the protocol, so sources without it still are FrameSources):
+    ``crop(pose, box, scale)`` → H'×W'×3 uint8 BGR of ``box`` = (x0, y0, x1, y1), in
+    stored-frame pixels (inclusive, floats allowed), as it looks in the frame at ``scale`` ×
+    the stored size (the camera scaled to it), up to the source's ``max_crop_scale`` (the
+    camera's resolution); deterministic; a :class:`SceneError` for a bad box or scale. Call
+    it through :func:`frame_crop`, which says clearly when a source has no crops
+    (docs/scenes.md, "High-resolution crops").
     """
 
     def bgr(self, pose: int) -> np.ndarray: ...
@@ -120,6 +128,24 @@ class FrameSource(Protocol):
     def depth(self, pose: int) -> np.ndarray: ...
 
     def target_views(self, instance_id: int) -> list[np.ndarray]: ...
+
+
+def max_crop_scale(frames) -> float:
+    """The largest ``scale`` that ``frames.crop`` gives (0 for a source without crops)."""
+    if frames is None or not callable(getattr(frames, "crop", None)):
+        return 0.0
+    return float(getattr(frames, "max_crop_scale", 1.0))
+
+
+def frame_crop(frames, pose: int, box, scale: float) -> np.ndarray:
+    """``frames.crop(pose, box, scale)`` (the optional method of :class:`FrameSource`), or a
+    :class:`SceneError` naming the source when it has none."""
+    crop = getattr(frames, "crop", None)
+    if frames is None or not callable(crop):
+        what = "the scene has no frames" if frames is None else f"frame source {type(frames).__name__} has no crop()"
+        raise SceneError(f"high-resolution crops are not available: {what} (crop(pose, box, scale), "
+                         "docs/scenes.md: High-resolution crops)")
+    return crop(pose, box, scale)
 
 
 @dataclass

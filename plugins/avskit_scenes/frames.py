@@ -123,12 +123,44 @@ class SyntheticFrames(BoxScaling):
     def instance_ids(self, pose: int) -> np.ndarray:
         return self.frame(pose)[2]
 
+    @property
+    def max_crop_scale(self) -> float:
+        """The largest ``scale`` of :meth:`crop`: the camera's resolution over the frames'."""
+        return min(self.full_camera.width / self.image_size[0], self.full_camera.height / self.image_size[1])
+
+    def crop(self, pose: int, box, scale: float) -> np.ndarray:
+        """BGR (h, w, 3) of ``box`` (stored-frame pixels, inclusive) in the frame at ``scale`` × its size.
+
+        Ray-cast at the camera scaled to that size, only over the window
+        (:func:`avskit_scenes.crops.crop_window`): exactly that window of
+        ``render(layout, camera, pose, scaled size)``. Memoised (read-only arrays)."""
+        from .crops import CropCache, crop_window, render_crop, scaled_size
+
+        pose = _pose_index(pose, len(self.poses))
+        size = scaled_size(self.image_size, scale, self.max_crop_scale)
+        window = crop_window(box, self.image_size, size)
+        cache = self.__dict__.setdefault("_crops", CropCache())
+        return cache.get((pose, size, window),
+                         lambda: render_crop(self.layout, self.full_camera, self.poses[pose], size, window))
+
     def target_views(self, instance_id: int) -> list[np.ndarray]:
         """Two close-up BGR crops of the object (:func:`target_views`)."""
         iid = int(instance_id)
         if iid not in self._views:
             self._views[iid] = target_views(self.layout, self.full_camera, iid)
         return [v.copy() for v in self._views[iid]]
+
+
+def _pose_index(pose, n: int) -> int:
+    from avskit.errors import SceneError
+
+    try:
+        i = int(pose)
+    except (TypeError, ValueError):
+        raise SceneError(f"a pose must be an integer index, got {pose!r}") from None
+    if not 0 <= i < n:
+        raise SceneError(f"pose {i} is outside 0..{n - 1}")
+    return i
 
 
 def target_views(layout: Layout, camera: Camera, instance_id: int, n_views: int = 2,

@@ -289,6 +289,11 @@ class SyntheticSource(SceneSource):
                 raise DatasetError(f"cannot write the scene cache {sd.parent} to generate {name} "
                                    f"({exc.strerror or exc}): set AVSKIT_CACHE to a writable folder") from None
         back.meta["layout"] = self._cached_layout(name, sd)
+        if back.frames is not None and hasattr(back.frames, "crop_renderer"):
+            from .crops import LayoutCrops
+
+            # its JPEGs have no full-size copy: high-resolution crops are rendered from the layout
+            back.frames.crop_renderer = LayoutCrops(back.meta["layout"], back.frames.full_camera, back.poses)
         return back
 
     def _read_cached_folder(self, name: str, sd: Path):
