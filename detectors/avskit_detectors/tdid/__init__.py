@@ -72,6 +72,11 @@ class TDIDDetector(Detector):
         cache: bool = field(default=True, metadata={"help": "keep detections in the on-disk cache shared by all processes (tdid/cache.py); results are bit-identical with and without it"})
         feature_frames: int = field(default=3072, metadata={"min": 0, "max": 1048576, "help": "frames whose backbone features are kept in memory per process, shared by every tdid detector of the process with the same checkpoint (they do not depend on the target or the method; about 0.6 MB a frame with the small network on 320x180 frames, so up to 1.8 GB: more than the largest benchmark scene's ~2,900 frames, and an evaluation gives each worker whole scenes, so each frame's backbone runs once per worker); 0 = off"})
         factored_head: bool = field(default=True, metadata={"help": "compute the detection head as a per-frame part plus a per-target part (the same network up to float rounding, half the work per frame and target; model.py); false = the network's forward pass as trained"})
+        verify: str = field(default="none", metadata={"help": "re-score each proposal scoring >= verify_min_score on a high-resolution crop of its box against the target's views (avskit_detectors/verify.py): none | hist (colour histogram) | orb (ORB keypoints + RANSAC); needs a frame source with crop() (docs/scenes.md)"})
+        verify_min_score: float = field(default=0.3, metadata={"min": 0, "max": 1, "help": "proposals scoring at least this are verified (the others keep their score)"})
+        verify_bias: float = field(default=0.0, metadata={"min": -20, "max": 20, "help": "added to the verifier's logit: > 0 keeps more proposals (recall), < 0 fewer (precision)"})
+        verify_px: int = field(default=96, metadata={"min": 8, "max": 1024, "help": "crops are taken at the scale that makes the box's longer side about this many pixels"})
+        verify_scale: float = field(default=0.0, metadata={"min": 0, "max": 64, "help": "largest crop scale (x the stored frames); 0 = what the frame source gives (the camera's resolution); 1 = the stored pixels"})
 
     def __init__(self, options=None) -> None:
         super().__init__(options)
@@ -90,6 +95,14 @@ class TDIDDetector(Detector):
             torch.set_num_threads(o.threads)
         self.net = _shared_network(o, torch)
         self.model, self.meta = self.net.model, self.net.meta
+        self._verifiers = None
+        if o.verify != "none":
+            from ..verify import Verifier, check_kind
+
+            check_kind(o.verify, "tdid.verify")
+            self._verifiers = ViewCache(f"{self.name} (verify={o.verify})", lambda views: Verifier(o.verify, views))
+        #: seconds spent cropping and matching, and the number of crops (verification only)
+        self.verify_timings: dict = {}
         self._cache = self._make_cache(torch) if o.cache else None
 
     def _make_cache(self, torch):
@@ -114,7 +127,7 @@ class TDIDDetector(Detector):
         shipped checkpoint with the default post-processing; None for other weights."""
         o = self.options
         default = type(o)()
-        if (not o.checkpoint and (o.min_score, o.nms_iou, o.max_detections)
+        if (not o.checkpoint and o.verify == "none" and (o.min_score, o.nms_iou, o.max_detections)
                 == (default.min_score, default.nms_iou, default.max_detections) and DEFAULT_CALIBRATION.exists()):
             return str(DEFAULT_CALIBRATION)
         return None
@@ -135,9 +148,28 @@ class TDIDDetector(Detector):
                                                  max_detections=self.options.max_detections)
             if self._cache is not None:
                 self._cache.put(scene, pose, target.instance_id, boxes, scores, shape)
+        if self._verifiers is not None:
+            boxes, scores = self._verify(scene, int(pose), target, boxes, scores)
         sx, sy = scene.camera.width / shape[1], scene.camera.height / shape[0]
         return [Detection((float(b[0] * sx), float(b[1] * sy), float(b[2] * sx), float(b[3] * sy)), float(s),
                           target.instance_id) for b, s in zip(boxes, scores)]
+
+    def _verify(self, scene, pose, target, boxes, scores):
+        """The proposals re-scored on high-resolution crops (verify.py), best first."""
+        import numpy as np
+
+        from avskit.scene.model import max_crop_scale
+
+        from ..verify import verify
+
+        o = self.options
+        # 0: as fine as the source gives (a source without crop() fails in frame_crop, clearly)
+        scale = o.verify_scale if o.verify_scale > 0 else (max_crop_scale(scene.frames) or 1.0)
+        new = verify(scene.frames, pose, boxes, scores, self._verifiers.get(scene, target),
+                     min_score=o.verify_min_score, crop_px=o.verify_px, max_scale=scale,
+                     bias=o.verify_bias, timings=self.verify_timings)
+        order = np.argsort(-new, kind="stable")
+        return np.asarray(boxes)[order], new[order]
 
 
 def _core():

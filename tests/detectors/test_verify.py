@@ -1,0 +1,130 @@
+"""Verification of proposals on high-resolution crops (avskit_detectors/verify.py; tdid -o verify=...)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from avskit.errors import OptionError, SceneError
+from avskit_detectors.verify import COEFFICIENTS, Verifier, crop_scale, verify
+
+
+def label(c1, c2, stripes=4, size=(60, 30)) -> np.ndarray:
+    """A two-colour striped label (BGR), like the synthetic objects' textures."""
+    h, w = size
+    img = np.empty((h, w, 3), np.uint8)
+    rows = (np.arange(h) * stripes // h) % 2 == 0
+    img[rows], img[~rows] = c1, c2
+    return img
+
+
+RED_WHITE = label((30, 30, 200), (230, 230, 230))
+BLUE_YELLOW = label((200, 60, 20), (40, 220, 230))
+
+
+class Cropping:
+    """A frame source whose crop() is the stored frame's window (scale ≤ max_crop_scale), recording calls."""
+
+    def __init__(self, frame: np.ndarray, max_crop_scale: float = 4.0) -> None:
+        self.frame, self.max_crop_scale, self.calls = frame, max_crop_scale, []
+
+    def bgr(self, pose): return self.frame
+    def depth(self, pose): return np.zeros(self.frame.shape[:2], np.uint16)
+    def target_views(self, iid): return [RED_WHITE]
+
+    def crop(self, pose, box, scale):
+        self.calls.append((pose, tuple(round(float(v), 3) for v in box), scale))
+        x0, y0, x1, y1 = (int(round(v)) for v in box)
+        return self.frame[max(y0, 0):y1 + 1, max(x0, 0):x1 + 1]
+
+
+def test_hist_matcher_tells_the_colours_apart():
+    v = Verifier("hist", [RED_WHITE])
+    assert v.match(RED_WHITE) == pytest.approx(1.0, abs=1e-6)
+    assert v.match(label((30, 30, 200), (230, 230, 230), stripes=8, size=(40, 20))) > 0.9  # same colours, other scale
+    assert v.match(BLUE_YELLOW) < 0.2
+    assert v.match(BLUE_YELLOW) == v.match(BLUE_YELLOW.copy())  # deterministic
+
+
+def test_rescore_rises_with_the_match_and_the_bias():
+    v = Verifier("hist", [RED_WHITE])
+    a, b, c = COEFFICIENTS["hist"]
+    assert v.rescore(0.5, 0.0) == pytest.approx(1 / (1 + np.exp(-c)))
+    assert v.rescore(0.95, 0.1) < 0.9 < v.rescore(0.95, 0.9)  # a poor match rejects, a good one keeps
+    assert v.rescore(0.6, 0.9) < v.rescore(0.6, 0.9, bias=2.0)
+    assert 0.0 <= v.rescore(1e-9, 0.0, bias=-20) < v.rescore(1.0, 1.0) <= 1.0
+
+
+def test_crop_scale_aims_at_crop_px_within_bounds():
+    assert crop_scale((0, 0, 15, 11), 96, 6.0) == 6.0  # 16 px → 96 px
+    assert crop_scale((0, 0, 9, 9), 96, 6.0) == 6.0  # capped at the source's scale
+    assert crop_scale((0, 0, 47, 20), 96, 6.0) == 2.0
+    assert crop_scale((0, 0, 199, 99), 96, 6.0) == 1.0  # never below the stored pixels
+
+
+def test_verify_rescores_only_proposals_above_min_score():
+    frame = np.zeros((90, 160, 3), np.uint8)
+    frame[10:40, 20:80] = cv_resize(RED_WHITE, (60, 30))
+    frame[50:80, 90:150] = cv_resize(BLUE_YELLOW, (60, 30))
+    src = Cropping(frame)
+    boxes = np.array([[20, 10, 79, 39], [90, 50, 149, 79], [0, 0, 9, 9]], float)
+    scores = np.array([0.95, 0.95, 0.2])
+    timings = {}
+    new = verify(src, 3, boxes, scores, Verifier("hist", [RED_WHITE]), min_score=0.3, crop_px=96, max_scale=4.0,
+                 timings=timings)
+    assert new[0] > 0.9 > new[1] and new[2] == 0.2  # the target kept, the other colours rejected, the weak one untouched
+    assert [c[0] for c in src.calls] == [3, 3] and timings["crops"] == 2
+    assert src.calls[0][2] == pytest.approx(1.6)  # 60 px → 96 px
+
+
+def test_orb_pads_the_box_and_a_source_without_crop_says_so():
+    frame = np.zeros((90, 160, 3), np.uint8)
+    src = Cropping(frame)
+    verify(src, 0, np.array([[20, 10, 59, 29]], float), np.array([0.9]), Verifier("orb", [RED_WHITE]),
+           min_score=0.3, crop_px=96, max_scale=4.0)
+    assert src.calls[0][1] == (10.0, 5.0, 69.0, 34.0)  # 25 % of the size on each side
+
+    class Plain:
+        def bgr(self, pose): return frame
+        def depth(self, pose): return frame[..., 0]
+        def target_views(self, iid): return [RED_WHITE]
+
+    with pytest.raises(SceneError, match="Plain has no crop"):
+        verify(Plain(), 0, np.array([[20, 10, 59, 29]], float), np.array([0.9]), Verifier("hist", [RED_WHITE]),
+               min_score=0.3, crop_px=96, max_scale=1.0)
+
+
+def cv_resize(img, size):
+    import cv2
+
+    return cv2.resize(img, size, interpolation=cv2.INTER_NEAREST)
+
+
+def test_tdid_verify_option(tmp_path):
+    torch = pytest.importorskip("torch")
+    torch.set_num_threads(1)
+    from avskit.registry import get_registry
+    from avskit_detectors.tdid.core import save_checkpoint
+    from avskit_detectors.tdid.model import TDID
+    from avskit_detectors.testing import tiny_scene
+
+    with pytest.raises(OptionError, match="tdid.verify must be one of none, hist, orb"):
+        get_registry().create("detector", "tdid", {"checkpoint": "random", "verify": "sift"})
+    s = tiny_scene(seed=0, width=160, height=90)
+    torch.manual_seed(0)
+    p = save_checkpoint(TDID({"backbone": "small", "channels": 16, "image_width": 160, "target_size": 16}),
+                        tmp_path / "ck.pt")
+    opts = {"checkpoint": str(p), "min_score": "0", "cache": "false"}
+    t = s.targets[1]
+    plain = get_registry().create("detector", "tdid", opts)
+    plain.reset(s, t, np.random.default_rng(0))
+    raw = plain.detect(s, 0, t)
+    det = get_registry().create("detector", "tdid", dict(opts, verify="hist", verify_min_score="0"))
+    det.reset(s, t, np.random.default_rng(0))
+    with pytest.raises(SceneError, match="has no crop"):  # tiny_scene's in-memory frames have no crop()
+        det.detect(s, 0, t)
+    s.frames.crop = lambda pose, box, scale: Cropping(s.frames.bgr(pose)).crop(pose, box, scale)
+    s.frames.max_crop_scale = 1.0
+    got = det.detect(s, 0, t)
+    assert len(got) == len(raw) and [g.score for g in got] == sorted((g.score for g in got), reverse=True)
+    assert sorted(g.box for g in got) == sorted(r.box for r in raw)  # the same boxes, re-scored
+    assert det.default_calibration() is None  # the shipped calibration is not for a verified tdid
