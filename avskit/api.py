@@ -101,6 +101,8 @@ def build_components(method: str | MethodSpec = DEFAULT_METHOD, *, detector: str
     labels = labels or {}
     names = {"planner": spec.planner, "belief": spec.belief, "termination": spec.termination,
              "docking": spec.docking, "detector": detector}
+    for slot, preset in spec.preset_options().items():  # the preset's options, under the caller's
+        opts[slot] = {**preset, **dict(opts.get(slot) or {})}
     built = {slot: reg.create(slot, names[slot], opts.get(slot), labels=labels.get(slot)) for slot in SLOTS}
     return spec, Components(**built)
 

@@ -211,6 +211,11 @@ class Planner(Component):
     def reset(self, scene: "Scene", start: int, rng: np.random.Generator) -> None:
         """Called once per episode."""
 
+    def attach(self, target: "Target", detector: "Detector", termination: "TerminationRule") -> None:
+        """Called after :meth:`reset` with the episode's target, detector and termination rule,
+        for a planner that plans for the detector it has (docs/design.md §7); by default
+        ignored."""
+
     @abstractmethod
     def plan(self, particles: np.ndarray, pose: int, visited: np.ndarray,
              rng: np.random.Generator) -> int:

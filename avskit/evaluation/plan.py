@@ -136,7 +136,7 @@ def plan_methods(config: EvalConfig) -> list[MethodPlan]:
         if spec.label in labels:
             continue
         labels.add(spec.label)
-        options: dict[str, dict[str, Any]] = {}
+        options: dict[str, dict[str, Any]] = spec.preset_options()
         for slot in PRESET_SLOTS:
             comp = getattr(spec, slot)
             for opt, value in slot_opts.get(slot, {}).items():

@@ -248,3 +248,73 @@ def write_calibration(data: dict, path: str | Path) -> Path:
     with atomic_write(path) as tmp:
         tmp.write_text(json.dumps(data, indent=2) + "\n")
     return path
+
+
+#: used when the detector has no calibration and none is given (a weak, honest default)
+GENERIC_MODEL = DetectionModel(recall=0.5, fp_rate=0.05, sigma=0.3, source="avskit generic default")
+#: the look-alike fire rate q when the calibration has no repeat statistics
+DEFAULT_LOOKALIKE_RATE = 0.3
+
+
+def detector_calibration_path(detector) -> str | None:
+    """The calibration file the detector ships for its current options, if any."""
+    fn = getattr(detector, "default_calibration", None)
+    if fn is None:
+        return None
+    path = fn()
+    return str(path) if path else None
+
+
+def detection_model(target, detector, calibration: str | None = None) -> DetectionModel:
+    """The target class's model: from ``calibration``, else the detector's own file, else
+    :data:`GENERIC_MODEL`."""
+    path = calibration or detector_calibration_path(detector)
+    if not path:
+        return GENERIC_MODEL
+    return load_calibration(path).model(target.instance_id)
+
+
+@dataclass(frozen=True)
+class LookalikeModel:
+    """The look-alike model of docs/design.md §7: a place is a look-alike with prior ``pi``
+    and then fires (a detection lands within :data:`REPEAT_RADIUS`) with ``q`` whenever in
+    view, else it fires with the background rate ``b``."""
+
+    q: float
+    b: float
+    pi: float
+
+    @classmethod
+    def for_scene(cls, dm: DetectionModel, L, near_counts, background: float) -> "LookalikeModel":
+        """q = the calibration's repeat rate ρ; π q + (1 − π) b = u, the per-place fire
+        rate away from the target (u = f · n̄ / |F̄|: f per frame, n̄ the mean number of
+        places within the radius, |F̄| the mean number in view); b = ``background`` × u.
+        ``L`` (n, k) visibility, ``near_counts`` (k,) places within the radius of each."""
+        import numpy as np
+
+        views = np.asarray(L).sum(axis=1)
+        mean_view = float(views[views > 0].mean()) if (views > 0).any() else 1.0
+        mean_near = float(np.mean(near_counts))
+        u = min(0.5, dm.fp_rate * mean_near / max(mean_view, 1.0))
+        q = float(np.clip(dm.repeat if dm.repeat is not None else DEFAULT_LOOKALIKE_RATE, 1e-6, 1 - 1e-6))
+        b = max(background * u, 1e-9)
+        pi = float(np.clip((u - b) / max(q - b, 1e-9), 1e-6, 0.5))
+        return cls(q=q, b=b, pi=pi)
+
+
+@dataclass(frozen=True)
+class DetectorBelief:
+    """What a planner that plans for the detector reads at a decision (docs/design.md §7):
+    the detection model, the look-alike model, the posterior over the k locations (None:
+    the search ends at the first detection), the per-place log evidence under the two
+    types (Σ log q or log(1 − q), Σ log b or log(1 − b) over the views so far), the places
+    where detections landed, and the exit threshold on posterior mass (None: first
+    detection)."""
+
+    model: DetectionModel
+    lookalike: LookalikeModel
+    posterior: object  # (k,) float array or None
+    log_la: object  # (k,) float array
+    log_bg: object  # (k,) float array
+    fired: object  # (m,) int array of location indices
+    confidence: float | None

@@ -176,6 +176,8 @@ def run_episode(scene: Scene, target: Target | int | str, start: int, components
     call("detector", c.detector, "reset", scene, target, rng)
     call("termination", c.termination, "reset", scene, target, c.detector)
     call("planner", c.planner, "reset", scene, start, rng)
+    if getattr(c.planner, "attach", None) is not None:  # a planner written before attach() has none
+        call("planner", c.planner, "attach", target, c.detector, c.termination)
 
     obs = env.observe()
     history = [obs]

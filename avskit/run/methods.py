@@ -4,6 +4,12 @@ docs/design.md §3: ``pomp`` = standard + detection + visual, ``pomp-be`` = expl
 visual, ``pomp-pd`` = standard + prob + prob, ``pomp-be-pd`` = explore + prob + prob, all
 with the ``pomcp`` planner; ``random`` is the random-walk baseline (the ``random``
 planner, stopping at the first detection and docking like POMP).
+
+``pomp-da-pd`` is avskit's extension, not the paper's (docs/design.md §7): PD and
+probabilistic docking with a POMCP that simulates the calibrated detector
+(``planner.observation=calibrated``), root particles drawn from PD's posterior
+(``belief.particles=posterior``) and PD's look-alike model (``termination.repeats=lookalike``).
+A preset's options are defaults: an option given on the command line wins.
 """
 from __future__ import annotations
 
@@ -22,14 +28,23 @@ class MethodSpec:
     termination: str = "prob"
     docking: str = "prob"
     planner: str = "pomcp"
+    #: (slot, option, value) the preset sets; dropped for a slot whose component is replaced
+    options: tuple[tuple[str, str, str], ...] = ()
 
     def with_overrides(self, **slots: str | None) -> "MethodSpec":
         """Replace the named slots; the label becomes a component mix when anything changed."""
         changes = {k: v for k, v in slots.items() if v is not None and getattr(self, k) != v}
         if not changes:
             return self
-        spec = replace(self, **changes)
+        spec = replace(self, **changes, options=tuple(o for o in self.options if o[0] not in changes))
         return replace(spec, label=spec.mix_label())
+
+    def preset_options(self) -> dict[str, dict[str, str]]:
+        """The preset's options per slot (user options are laid over them)."""
+        out: dict[str, dict[str, str]] = {}
+        for slot, name, value in self.options:
+            out.setdefault(slot, {})[name] = value
+        return out
 
     def mix_label(self) -> str:
         base = f"{self.belief}+{self.termination}+{self.docking}"
@@ -42,6 +57,9 @@ PRESETS: dict[str, MethodSpec] = {
     "pomp-pd": MethodSpec("pomp-pd", "standard", "prob", "prob"),
     "pomp-be-pd": MethodSpec("pomp-be-pd", "explore", "prob", "prob"),
     "random": MethodSpec("random", "standard", "detection", "visual", "random"),
+    "pomp-da-pd": MethodSpec("pomp-da-pd", "standard", "prob", "prob", "pomcp",
+                             (("planner", "observation", "calibrated"), ("belief", "particles", "posterior"),
+                              ("termination", "repeats", "lookalike"))),
 }
 DEFAULT_METHOD = "pomp-be-pd"
 

@@ -13,7 +13,8 @@ Everything here works on preallocated numpy arrays; there is no Python object pe
   ``node_head``/``node_cnt`` its stored particles (a linked list in the global buffers
   ``part_val``/``part_next``). Per (node, action): ``ch_n`` visits, ``ch_q`` sum of
   discounted returns, ``ch_child`` the node reached with observation o = 0 (−1: none; o = 1
-  is terminal and never has a node). Node 0 is the root. ``meta`` holds the counters
+  is terminal and never has a node), or, in a tree of ``n_obs = 2`` observations
+  (:mod:`.detector_kernel`), ``ch_child[node, a + o·A]``. Node 0 is the root. ``meta`` holds the counters
   (used nodes, used particle slots, tree height, simulated steps) so that the kernel can
   update them in place.
 * **RNG**: splitmix64 on a ``uint64`` state, seeded from the episode's numpy Generator
@@ -78,6 +79,7 @@ def _init_node(c, node_n, node_head, node_cnt, ch_n, ch_q, ch_child):
     for a in range(ch_n.shape[1]):
         ch_n[c, a] = 0
         ch_q[c, a] = 0.0
+    for a in range(ch_child.shape[1]):
         ch_child[c, a] = -1
 
 
@@ -316,6 +318,7 @@ def compact(new_root, node_n, node_head, node_cnt, ch_n, ch_q, ch_child, part_va
     parts = 0
     height = 0
     n_act = ch_n.shape[1]
+    n_child = ch_child.shape[1]
     while head < tail:
         old = order[head]
         new = head
@@ -340,6 +343,7 @@ def compact(new_root, node_n, node_head, node_cnt, ch_n, ch_q, ch_child, part_va
         for a in range(n_act):
             d_ch_n[new, a] = ch_n[old, a]
             d_ch_q[new, a] = ch_q[old, a]
+        for a in range(n_child):
             c = ch_child[old, a]
             if c >= 0:
                 order[tail] = c
@@ -361,8 +365,9 @@ def compact(new_root, node_n, node_head, node_cnt, ch_n, ch_q, ch_child, part_va
 class SearchTree:
     """The preallocated tree arrays and their bookkeeping (grow, re-root)."""
 
-    def __init__(self, n_actions: int, max_nodes: int, max_parts: int) -> None:
+    def __init__(self, n_actions: int, max_nodes: int, max_parts: int, n_obs: int = 1) -> None:
         self.n_actions = n_actions
+        self.n_obs = n_obs
         self._alloc(max(2, max_nodes), max(16, max_parts))
         self.clear()
 
@@ -373,7 +378,7 @@ class SearchTree:
         self.node_cnt = np.empty(cap_nodes, np.int32)
         self.ch_n = np.empty((cap_nodes, a), np.int32)
         self.ch_q = np.empty((cap_nodes, a), np.float64)
-        self.ch_child = np.empty((cap_nodes, a), np.int32)
+        self.ch_child = np.empty((cap_nodes, a * self.n_obs), np.int32)
         self.part_val = np.empty(cap_parts, np.int32)
         self.part_next = np.empty(cap_parts, np.int32)
         self.meta = np.zeros(4, np.int64)
@@ -416,6 +421,7 @@ class SearchTree:
         if spare is None or spare.capacity != self.capacity:
             spare = SearchTree.__new__(SearchTree)
             spare.n_actions = self.n_actions
+            spare.n_obs = self.n_obs
             spare._alloc(*self.capacity)
         compact(child, *self.arrays, *spare.arrays)
         mine = self.arrays

@@ -37,6 +37,9 @@ if TYPE_CHECKING:
     from .kernel import SearchTree
 
 
+OBSERVATIONS = ("perfect", "calibrated")
+
+
 @dataclass(frozen=True)
 class POMCPOptions:
     """POMCP constants; defaults are the authors' C++ planner's (docs/design.md §4)."""
@@ -56,6 +59,8 @@ class POMCPOptions:
     reuse_tree: bool = field(default=True, metadata={"help": "keep the (a, o) subtree after a real step (authors: False, a fresh tree per decision)"})
     untried_order: str = field(default="index", metadata={"help": "order in which a node's untried actions are taken: \"index\" (forward first) or \"random\" (uniform among the untried, like the authors' planner)"})
     max_nodes: int = field(default=1 << 16, metadata={"min": 2, "max": 268435456, "help": "preallocated tree capacity in nodes; the arrays double when a search needs more"})
+    observation: str = field(default="perfect", metadata={"help": "simulated detector: \"perfect\" (o = 1 iff the target is in view, which ends the simulation: the paper's and the authors' POMCP) or \"calibrated\" (avskit's extension: detections, misses and look-alikes sampled from the calibration the termination rule reads; a simulation ends where the termination would exit; docs/design.md §7)"})
+    wrong_exit_reward: float = field(default=0.0, metadata={"help": "observation=calibrated: reward of a simulated exit with the target not in view (the found reward is earned with it in view)"})
     memory_gb: float = field(default=4.0, metadata={"min": 0.001, "help": "budget for the search tree (GB): a setting whose tree could outgrow it (about n_sims x (76 + 8 x 16) bytes) is refused before the run"})
 
     def __post_init__(self) -> None:
@@ -73,6 +78,8 @@ class POMCPOptions:
             raise OptionError(f"pomcp: expand_count must be ≥ 1, got {self.expand_count}")
         if self.untried_order not in ("index", "random"):
             raise OptionError(f"pomcp: untried_order must be index or random, got {self.untried_order!r}")
+        if self.observation not in OBSERVATIONS:
+            raise OptionError(f"pomcp: observation must be perfect or calibrated, got {self.observation!r}")
         if self.max_nodes < 2:
             raise OptionError(f"pomcp: max_nodes must be ≥ 2, got {self.max_nodes}")
         need = self.tree_bytes() / 1e9
@@ -82,9 +89,15 @@ class POMCPOptions:
 
     def tree_bytes(self) -> int:
         """A bound on the tree one decision can build: a node per simulation (visit counts,
-        values and children of 4 actions: 76 bytes) and the particles it stores along its
-        path (8 bytes each, 16 on average)."""
-        return self.n_sims * (76 + 8 * 16)
+        values and children of 4 actions: 76 bytes, 16 more for the o = 1 children of
+        ``observation=calibrated``) and the particles it stores along its path (8 bytes
+        each, 16 on average)."""
+        return self.n_sims * (76 + 16 * (self.n_obs - 1) + 8 * 16)
+
+    @property
+    def n_obs(self) -> int:
+        """Observations that branch the tree: o = 0 only (o = 1 is terminal), or both."""
+        return 2 if self.observation == "calibrated" else 1
 
     def step_rewards(self) -> np.ndarray:
         """``rewards[2·found + revisit]`` for the four kinds of simulated step."""
@@ -176,6 +189,11 @@ class POMCPPlanner(Planner):
         self._rewards = self.options.step_rewards()
         self._ucb_tab: np.ndarray | None = None
         self._model_key: tuple | None = None
+        self._scene = None
+        self._termination = None
+        self.detsim = None  # observation=calibrated: detection.DetectorSim
+        self._fixed_state = None
+        self._detsim_key: tuple | None = None
         #: statistics of the last ``plan`` call (simulations run, steps simulated, nodes)
         self.last_stats: dict = {}
 
@@ -183,6 +201,36 @@ class POMCPPlanner(Planner):
     def reset(self, scene: "Scene", start: int, rng: np.random.Generator) -> None:
         """Build the kernel's view of the scene and an empty tree rooted at ``start``."""
         self.setup(scene.next_pose, scene.L, start)
+        self._scene = scene
+        self._termination = None
+
+    def attach(self, target, detector, termination) -> None:
+        """``observation=calibrated``: the target class's detection model (the termination's
+        when it keeps one, else the detector's calibration) and the termination rule whose
+        planning state (posterior, look-alike evidence, exit threshold) each decision reads."""
+        if self.options.observation != "calibrated":
+            return
+        from avskit.formats.calibration import detection_model
+
+        from .detection import DetectorSim
+
+        self._termination = termination if callable(getattr(termination, "planning_state", None)) else None
+        state = self._termination.planning_state() if self._termination is not None else None
+        model = state.model if state is not None else detection_model(target, detector)
+        scene = self._scene
+        key = (id(scene), model)
+        if self._detsim_key != key:
+            self.detsim = DetectorSim.for_scene(scene.L, scene.poses[:, :2], scene.locations, model)
+            self._detsim_key = key
+
+    def setup_detector(self, detsim, state=None) -> None:
+        """Use these simulated-detector tables and, at every decision, this
+        :class:`~avskit.formats.calibration.DetectorBelief` (None: the tables' own, which
+        exits at the first detection) — benchmarks and tests; :meth:`attach` does it for
+        an episode."""
+        self.detsim = detsim
+        self._termination = None
+        self._fixed_state = state
 
     def setup(self, next_pose: np.ndarray, L: np.ndarray, start: int, *,
               allow_stay: bool = False) -> None:
@@ -201,7 +249,7 @@ class POMCPPlanner(Planner):
             self._ucb_tab = ucb_tables()
         o = self.options
         if self.tree is None or self.tree.n_actions != self.model.n_actions:
-            self.tree = SearchTree(self.model.n_actions, o.max_nodes, 8 * o.max_nodes)
+            self.tree = SearchTree(self.model.n_actions, o.max_nodes, 8 * o.max_nodes, o.n_obs)
         else:
             self.tree.clear()
         self._root_pose = int(start)
@@ -215,6 +263,7 @@ class POMCPPlanner(Planner):
         visited whatever it says). The tree is reused when ``pose`` is the pose its root
         was moved to by :meth:`observe`; otherwise it starts afresh.
         """
+        from .detector_kernel import simulate_detector
         from .kernel import M_NODES, M_STEPS, best_action, simulate
 
         if self.model is None or self.tree is None:
@@ -237,11 +286,15 @@ class POMCPPlanner(Planner):
         state = np.array([rng.integers(0, 2**63, dtype=np.int64)], dtype=np.uint64)
         steps0 = int(tree.meta[M_STEPS])
         left = o.n_sims
+        common = (m.succ, m.acts, m.nlegal, m.roll, m.roll_uniform, m.seen, self._rewards, self._ucb_tab,
+                  float(o.discount), float(o.ucb_c), int(o.max_depth), int(o.expand_count),
+                  bool(o.revisit_in_simulation), o.untried_order == "random", particles, pose, bits, state)
+        detector = self._detector_arrays() if o.observation == "calibrated" else None
         while left > 0:
-            done = simulate(m.succ, m.acts, m.nlegal, m.roll, m.roll_uniform, m.seen,
-                            self._rewards, self._ucb_tab, float(o.discount), float(o.ucb_c),
-                            int(o.max_depth), int(o.expand_count), bool(o.revisit_in_simulation),
-                            o.untried_order == "random", particles, pose, bits, state, left, *tree.arrays)
+            if detector is None:
+                done = simulate(*common, left, *tree.arrays)
+            else:
+                done = simulate_detector(*common, left, *detector, *tree.arrays)
             left -= done
             if left > 0:
                 tree.grow()
@@ -249,6 +302,15 @@ class POMCPPlanner(Planner):
         self.last_stats = {"sims": o.n_sims, "steps": int(tree.meta[M_STEPS]) - steps0,
                            "nodes": int(tree.meta[M_NODES])}
         return int(action)
+
+    def _detector_arrays(self) -> tuple:
+        """The simulated detector's arguments of :func:`.detector_kernel.simulate_detector`."""
+        if self.detsim is None:
+            raise RuntimeError("pomcp: observation=calibrated needs attach() (or setup_detector()) before plan()")
+        d = self.detsim
+        state = self._termination.planning_state() if self._termination is not None else self._fixed_state
+        det, prior, la0, bg0, hot, pla = d.arrays(state)
+        return (d.r_tab, d.fov_ptr, d.fov_idx, det, prior, la0, bg0, hot, pla, float(self.options.wrong_exit_reward))
 
     def root_statistics(self) -> tuple[np.ndarray, np.ndarray]:
         """Visit counts and mean Q per action at the root (NaN where untried), for inspection."""
@@ -270,7 +332,10 @@ class POMCPPlanner(Planner):
         if tree is None or self._root_pose is None or self._next_pose is None:
             return None
         new_pose = int(self._next_pose[self._root_pose, int(action)])
-        child = int(tree.ch_child[0, int(action)]) if not detected else -1
+        if tree.n_obs == 2:
+            child = int(tree.ch_child[0, int(action) + (self.model.n_actions if detected else 0)])
+        else:
+            child = int(tree.ch_child[0, int(action)]) if not detected else -1
         if child < 0:
             tree.clear()
             self._root_pose = new_pose if new_pose >= 0 else None

@@ -95,16 +95,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from avskit.formats.calibration import DEFAULT_F1, REPEAT_RADIUS, DetectionModel, load_calibration
+from avskit.formats.calibration import (DEFAULT_F1, GENERIC_MODEL, REPEAT_RADIUS, DetectionModel, DetectorBelief,
+                                        LookalikeModel, detector_calibration_path, load_calibration)
 from avskit.errors import OptionError
 from avskit.interfaces import Exit, Observation, TerminationRule
 
 MODELS = ("derived", "paper", "floor")
 REPEATS = ("sticky", "sticky-both", "independent", "lookalike")
-#: q used by ``repeats=lookalike`` when the calibration has no repeat statistics
-DEFAULT_LOOKALIKE_RATE = 0.3
-#: used when the detector has no calibration and none is given (a weak, honest default)
-GENERIC_MODEL = DetectionModel(recall=0.5, fp_rate=0.05, sigma=0.3, source="avskit generic default")
 
 
 class ProbTermination(TerminationRule):
@@ -164,7 +161,7 @@ class ProbTermination(TerminationRule):
         self.tau = o.c / self.k
         self.moves = -1  # update() is called once at the start pose, then once per real move
         self.exit_rule = o.exit or ("posterior" if o.model == "derived" else "tau")
-        path = o.calibration or _detector_calibration(detector)
+        path = o.calibration or detector_calibration_path(detector)
         calib = load_calibration(path) if path else None
         if o.model == "derived":
             self.dm = self._derived_model(calib, target, detector)
@@ -177,8 +174,7 @@ class ProbTermination(TerminationRule):
             self.near = (self._d2 <= o.merge_radius ** 2).astype(float)
             self._most_near = int(self.near.sum(axis=1).max())  # the largest neighbourhood
             self.repeat_near = self._d2 <= REPEAT_RADIUS ** 2
-            if o.repeats == "lookalike":
-                self._reset_lookalike(scene)
+            self._reset_lookalike(scene)
         else:
             self.sigma = o.sigma if o.sigma is not None else 0.3
             self._d2 = None
@@ -192,21 +188,17 @@ class ProbTermination(TerminationRule):
                 self.f1, self.f1_source = DEFAULT_F1, "avskit default"
 
     def _reset_lookalike(self, scene) -> None:
-        """Per-place log evidence for ``repeats=lookalike`` and the model's q, b, π."""
-        o = self.options
-        views = scene.L.sum(axis=1)
-        mean_view = float(views[views > 0].mean()) if (views > 0).any() else 1.0
-        mean_near = float(self.repeat_near.sum(axis=1).mean())
-        u = min(0.5, self.dm.fp_rate * mean_near / max(mean_view, 1.0))
-        self.q = float(np.clip(self.dm.repeat if self.dm.repeat is not None else DEFAULT_LOOKALIKE_RATE, 1e-6, 1 - 1e-6))
-        self.b = max(o.background * u, 1e-9)
-        self.pi = float(np.clip((u - self.b) / max(self.q - self.b, 1e-9), 1e-6, 0.5))
+        """The look-alike model's q, b, π and its per-place log evidence (kept with every
+        ``repeats``: ``lookalike`` reads it for R, a detector-aware planner at every decision)."""
+        self.lookalike = LookalikeModel.for_scene(self.dm, scene.L, self.repeat_near.sum(axis=1),
+                                                  self.options.background)
+        self.q, self.b, self.pi = self.lookalike.q, self.lookalike.b, self.lookalike.pi
         self.log_t = np.zeros(self.k)  # Σ over views of j: log r or log(1 − r)
         self.log_la = np.zeros(self.k)  # Σ log q or log(1 − q)
         self.log_bg = np.zeros(self.k)  # Σ log b or log(1 − b)
 
-    def _update_lookalike(self, obs) -> None:
-        """The exact posterior of the look-alike model after one more view (class docstring)."""
+    def _accumulate(self, obs) -> None:
+        """Add one view to the look-alike model's per-place evidence (class docstring)."""
         fov = obs.fov
         fired = np.zeros(self.k, dtype=bool)
         if obs.detected:
@@ -219,6 +211,9 @@ class ProbTermination(TerminationRule):
         self.log_la[miss] += np.log1p(-self.q)
         self.log_bg[fired] += np.log(self.b)
         self.log_bg[miss] += np.log1p(-self.b)
+
+    def _update_lookalike(self) -> None:
+        """The exact posterior of the look-alike model after the views so far."""
         log_a = np.logaddexp(np.log(self.pi) + self.log_la, np.log1p(-self.pi) + self.log_bg)
         log_r = self.log_t - log_a
         post = np.exp(log_r - log_r.max())
@@ -313,8 +308,10 @@ class ProbTermination(TerminationRule):
 
     # -- the step ----------------------------------------------------------------------
     def update(self, obs):
+        if self.options.model == "derived":
+            self._accumulate(obs)
         if self.options.model == "derived" and self.options.repeats == "lookalike":
-            self._update_lookalike(obs)
+            self._update_lookalike()
             self.near_fired |= self.repeat_near[int(obs.detections[0].location)] if obs.detected else False
             return self._exit(obs)
         self.D = self.observation_vector(obs)
@@ -362,6 +359,15 @@ class ProbTermination(TerminationRule):
         """R with the ``derived`` model (a calibrated posterior); None with paper/floor."""
         return self.R if self.options.model == "derived" else None
 
+    def planning_state(self) -> DetectorBelief | None:
+        """What a detector-aware planner plans with (``derived`` only; docs/design.md §7):
+        the exit threshold is ``confidence`` (``exit=tau``: None, the first detection)."""
+        if self.options.model != "derived":
+            return None
+        conf = self.options.confidence if self.exit_rule == "posterior" else None
+        return DetectorBelief(model=self.dm, lookalike=self.lookalike, posterior=self.R, log_la=self.log_la,
+                              log_bg=self.log_bg, fired=np.flatnonzero(self.near_fired), confidence=conf)
+
     def state(self):
         return {"R": self.R, "D": self.D, "tau": self.tau if self.exit_rule == "tau" else self.options.confidence}
 
@@ -375,15 +381,6 @@ class ProbTermination(TerminationRule):
         elif getattr(self, "f1", None) is not None:
             d["f1"], d["f1_source"] = self.f1, self.f1_source
         return d
-
-
-def _detector_calibration(detector) -> str | None:
-    """The calibration file the detector ships for its current options, if any."""
-    fn = getattr(detector, "default_calibration", None)
-    if fn is None:
-        return None
-    path = fn()
-    return str(path) if path else None
 
 
 _D2_MEMO: dict = {}

@@ -16,6 +16,7 @@ TABLE = {
     "pomp-pd": ("standard", "prob", "prob", "pomcp"),
     "pomp-be-pd": ("explore", "prob", "prob", "pomcp"),
     "random": ("standard", "detection", "visual", "random"),
+    "pomp-da-pd": ("standard", "prob", "prob", "pomcp"),  # avskit's extension (preset options below)
 }
 
 
@@ -29,7 +30,24 @@ def test_presets_are_the_papers_rows():
         spec = resolve_method(name)
         assert spec.label == name and slots(spec) == row, name
     assert DEFAULT_METHOD == "pomp-be-pd" and resolve_method(DEFAULT_METHOD) is PRESETS["pomp-be-pd"]
-    assert set(PRESET_SLOTS) == {f.name for f in dataclasses.fields(MethodSpec)} - {"label"}
+    assert set(PRESET_SLOTS) == {f.name for f in dataclasses.fields(MethodSpec)} - {"label", "options"}
+    assert all(not PRESETS[m].options for m in TABLE if m != "pomp-da-pd")  # the paper's rows: defaults only
+
+
+def test_the_detector_aware_preset_sets_its_options_and_the_user_wins():
+    from avskit.api import build_components
+
+    da = PRESETS["pomp-da-pd"]
+    assert da.preset_options() == {"planner": {"observation": "calibrated"}, "belief": {"particles": "posterior"},
+                                   "termination": {"repeats": "lookalike"}}
+    _, comps = build_components("pomp-da-pd")
+    assert comps.planner.options.observation == "calibrated" and comps.belief.options.particles == "posterior"
+    assert comps.termination.options.repeats == "lookalike"
+    _, comps = build_components("pomp-da-pd", options={"termination": {"repeats": "sticky"}})
+    assert comps.termination.options.repeats == "sticky" and comps.planner.options.observation == "calibrated"
+    # replacing a slot's component drops the preset's options for that slot
+    swapped = da.with_overrides(belief="explore")
+    assert "belief" not in swapped.preset_options() and swapped.label == "explore+prob+prob"
 
 
 def test_a_mix_of_three_uses_pomcp_and_of_four_names_the_planner():
