@@ -5,6 +5,10 @@ Plays decisions along benchmark episodes with the tree reused across decisions a
 Problems: the shared ``avs-synthetic-1200x300.npz`` (``--problem``) and, if the scene
 source is installed, the largest built-in synthetic scene. Settings: ``stored`` (the
 problem file's own constants) and ``authors`` (the authors' C++ planner's, our defaults).
+Observation models (``--observation``): ``perfect`` (o = 1 iff the target is in view) and
+``calibrated`` (``pomcp``'s detector-aware simulator with the detection model of
+``--calibration``, default the shipped TDID's, a posterior uniform over the particles and
+PD's 0.999 exit; docs/design.md §7), timed in the same run with the ratio printed.
 
     python benchmarks/pomcp_decision.py                # human-readable
     python benchmarks/pomcp_decision.py --json         # one JSON object per line
@@ -96,12 +100,27 @@ def update_belief(tree_particles, prev: np.ndarray, visible: np.ndarray, init: n
     return parts.astype(np.int32)
 
 
-def run(problem: Problem, which: str, episodes: int, max_steps: int, seed: int) -> dict:
+def calibrated_state(planner, problem: Problem, calibration: Path):
+    """The detector tables and a PD-like planning state for ``observation=calibrated``."""
+    from avskit.formats.calibration import DetectorBelief, load_calibration
+    from avskit_planners.detection import DetectorSim
+
+    model = load_calibration(calibration).model(-1)
+    sim = DetectorSim.for_scene(problem.L, None, None, model)
+    k = problem.L.shape[1]
+    post = np.bincount(problem.init_locs, minlength=k).astype(float) + 1e-9
+    state = DetectorBelief(model=model, lookalike=sim.static.lookalike, posterior=post / post.sum(),
+                           log_la=np.zeros(k), log_bg=np.zeros(k), fired=np.zeros(0, np.int64), confidence=0.999)
+    planner.setup_detector(sim, state)
+
+
+def run(problem: Problem, which: str, episodes: int, max_steps: int, seed: int,
+        observation: str = "perfect", calibration: Path | None = None) -> dict:
     """Play ``episodes`` episodes; median plan() time and rates."""
     from avskit_planners.pomcp import POMCPPlanner, POMCPOptions
 
     s = settings_for(problem, which)
-    planner = POMCPPlanner(POMCPOptions(**s))
+    planner = POMCPPlanner(POMCPOptions(**s, observation=observation))
     rng = np.random.default_rng(seed)
     n = problem.next_pose.shape[0]
     plan_t, obs_t, steps = [], [], []
@@ -110,6 +129,8 @@ def run(problem: Problem, which: str, episodes: int, max_steps: int, seed: int) 
     for e in range(episodes):
         true_loc = int(problem.episode_locs[e % len(problem.episode_locs)])
         planner.setup(problem.next_pose, problem.L, problem.start, allow_stay=problem.allow_stay)
+        if observation == "calibrated":
+            calibrated_state(planner, problem, calibration)
         pose = problem.start
         visited = np.zeros(n, bool)
         visited[pose] = True
@@ -141,6 +162,7 @@ def run(problem: Problem, which: str, episodes: int, max_steps: int, seed: int) 
     return {
         "problem": problem.name,
         "settings": which,
+        "observation": observation,
         "moves": "stay-in-place allowed" if problem.allow_stay else "legal only (self-loops = impossible)",
         "decision_ms_median": med * 1e3,
         "decision_ms_p90": float(np.percentile(plan_t, 90)) * 1e3,
@@ -155,6 +177,22 @@ def run(problem: Problem, which: str, episodes: int, max_steps: int, seed: int) 
     }
 
 
+def report(r: dict, as_json: bool) -> None:
+    if as_json:
+        print(json.dumps(r))
+    else:
+        ratio = f" = {r['vs_perfect']:.2f}x perfect, same run" if "vs_perfect" in r else ""
+        print(f"{r['problem']} | settings={r['settings']} | observation={r['observation']} | moves: {r['moves']}\n"
+              f"  decision median {r['decision_ms_median']:.3f} ms{ratio} (p90 "
+              f"{r['decision_ms_p90']:.3f}) over {r['decisions']} decisions; "
+              f"observe/re-root median {r['observe_ms_median']:.3f} ms\n"
+              f"  {r['sims_per_s']:,.0f} sims/s, {r['sim_steps_per_s']:,.0f} simulated steps/s "
+              f"({r['steps_per_sim']:.1f} steps/sim); first call extra (compile or cache "
+              f"load) {r['compile_s']:.2f} s; numba+kernel import {r['import_s']:.2f} s; "
+              f"found {r['episodes_found']}")
+    sys.stdout.flush()
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--problem", type=Path, default=DEFAULT_PROBLEM, help="problem .npz file")
@@ -166,6 +204,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--episodes", type=int, default=10)
     ap.add_argument("--max-steps", type=int, default=100, help="decisions per episode at most")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--observation", choices=["perfect", "calibrated", "both"], default="both")
+    ap.add_argument("--calibration", type=Path, default=REPO / "detectors" / "avskit_detectors" / "weights"
+                    / "tdid_small.calibration.json", help="detection model of observation=calibrated")
     ap.add_argument("--json", action="store_true", help="one JSON object per line")
     args = ap.parse_args(argv)
 
@@ -183,22 +224,18 @@ def main(argv: list[str] | None = None) -> int:
             print(f"skipping built-in synthetic scene {args.scene!r}: {type(exc).__name__}: {exc}",
                   file=sys.stderr)
     which = ["stored", "authors"] if args.settings == "both" else [args.settings]
+    observations = ["perfect", "calibrated"] if args.observation == "both" else [args.observation]
     for prob in problems:
         for w in which:
-            r = run(prob, w, args.episodes, args.max_steps, args.seed)
-            r["import_s"] = import_s
-            if args.json:
-                print(json.dumps(r))
-            else:
-                print(f"{r['problem']} | settings={w} | moves: {r['moves']}\n"
-                      f"  decision median {r['decision_ms_median']:.3f} ms (p90 "
-                      f"{r['decision_ms_p90']:.3f}) over {r['decisions']} decisions; "
-                      f"observe/re-root median {r['observe_ms_median']:.3f} ms\n"
-                      f"  {r['sims_per_s']:,.0f} sims/s, {r['sim_steps_per_s']:,.0f} simulated steps/s "
-                      f"({r['steps_per_sim']:.1f} steps/sim); first call extra (compile or cache "
-                      f"load) {r['compile_s']:.2f} s; numba+kernel import {import_s:.2f} s; "
-                      f"found {r['episodes_found']}")
-            sys.stdout.flush()
+            base = None
+            for obs in observations:
+                r = run(prob, w, args.episodes, args.max_steps, args.seed, obs, args.calibration)
+                r["import_s"] = import_s
+                if obs == "perfect":
+                    base = r["decision_ms_median"]
+                elif base:
+                    r["vs_perfect"] = r["decision_ms_median"] / base
+                report(r, args.json)
     return 0
 
 

@@ -308,8 +308,9 @@ class DetectorBelief:
     the detection model, the look-alike model, the posterior over the k locations (None:
     the search ends at the first detection), the per-place log evidence under the two
     types (Σ log q or log(1 − q), Σ log b or log(1 − b) over the views so far), the places
-    where detections landed, and the exit threshold on posterior mass (None: first
-    detection)."""
+    where detections landed, the exit threshold on posterior mass (None: first
+    detection), and the moves left before a deadline exit at the most probable place (None:
+    no deadline)."""
 
     model: DetectionModel
     lookalike: LookalikeModel
@@ -318,3 +319,4 @@ class DetectorBelief:
     log_bg: object  # (k,) float array
     fired: object  # (m,) int array of location indices
     confidence: float | None
+    deadline_steps: int | None = None

@@ -23,8 +23,10 @@ class DetectorSim:
     """Per-episode tables of the simulated detector."""
 
     r_tab: np.ndarray  # (k, n) float32: recall at the distance from pose to location
+    log_r: np.ndarray  # (2, k, n) float32: log r and log(1 − r) (r clipped to [1e-6, 1 − 1e-6])
     fov_ptr: np.ndarray  # (n + 1,) int32: CSR rows of the locations in view of each pose
     fov_idx: np.ndarray  # int32
+    fov_bits: np.ndarray  # (n, ⌈k/64⌉) uint64: the same rows as bitsets
     static: DetectorBelief  # used when the termination offers no planning state
 
     @classmethod
@@ -47,21 +49,29 @@ class DetectorSim:
         la = LookalikeModel.for_scene(model, L, near, _BACKGROUND)
         static = DetectorBelief(model=model, lookalike=la, posterior=None, log_la=np.zeros(k), log_bg=np.zeros(k),
                                 fired=np.zeros(0, np.int64), confidence=None)
-        return cls(np.ascontiguousarray(r_tab), ptr, cols.astype(np.int32), static)
+        rc = np.clip(r_tab.astype(np.float64), 1e-6, 1 - 1e-6)
+        log_r = np.stack([np.log(rc), np.log1p(-rc)]).astype(np.float32)
+        from .pomcp import pack_bits
+
+        return cls(np.ascontiguousarray(r_tab), np.ascontiguousarray(log_r), ptr, cols.astype(np.int32),
+                   pack_bits(L), static)
 
     def arrays(self, state: DetectorBelief | None) -> tuple:
-        """(det, prior log-odds, la0, bg0, hot places, their P(look-alike)) for the kernel."""
+        """(det, prior log-odds, la0, bg0, hot places, their P(look-alike)) for the kernel
+        (``det``: :func:`.detector_kernel.observe_step`)."""
         st = self.static if state is None else state
         la, k = st.lookalike, self.r_tab.shape[0]
         conf = st.confidence
         exit_lodds = -np.inf if conf is None or st.posterior is None else float(np.log(conf) - np.log1p(-min(conf, 1 - 1e-12)))
-        det = np.array([min(max(st.model.fp_rate, 0.0), 1.0), la.q, la.b, np.log(la.q), np.log1p(-la.q),
-                        np.log(la.b), np.log1p(-la.b), np.log(la.pi), np.log1p(-la.pi), exit_lodds], np.float64)
         if st.posterior is None:
             prior = np.zeros(k)
         else:
             r = np.clip(np.asarray(st.posterior, dtype=np.float64), 1e-300, 1.0)
             prior = np.log(r) - np.log1p(-np.minimum(r, 1 - 1e-15))
+        deadline = np.inf if st.deadline_steps is None or st.posterior is None else float(st.deadline_steps)
+        det = np.array([min(max(st.model.fp_rate, 0.0), 1.0), la.q, la.b, np.log(la.q), np.log1p(-la.q),
+                        np.log(la.b), np.log1p(-la.b), np.log(la.pi), np.log1p(-la.pi), exit_lodds,
+                        deadline, float(np.argmax(prior))], np.float64)
         la0 = np.ascontiguousarray(st.log_la, dtype=np.float64)
         bg0 = np.ascontiguousarray(st.log_bg, dtype=np.float64)
         hot = np.asarray(st.fired, dtype=np.int64)

@@ -30,27 +30,37 @@ for a view that did not, the complements, with the type probabilities updated ex
 places' mass is held at its root value (a view that misses elsewhere would only raise the
 fired place's odds: the rule exits no earlier than PD). ``exit_lodds = −inf`` exits at the
 first fire (POMP's termination). An exit with j in view earns the found reward, any other
-``wrong_exit_reward``.
+``wrong_exit_reward``. The views of a place before its first fire in the simulation are
+not counted (its odds are, if anything, too high there: the rule exits no later than PD on
+that account).
+
+**Deadline.** PD exits at its most probable place after ``deadline`` real moves; a
+simulation that reaches the same move does too, at the tracked place of highest log-odds
+or the root's most probable place, whichever is higher: the found reward if that place is
+j, else ``wrong_exit_reward``. So the planner values the views that make the target the
+most probable place before time runs out, which is what a detector that rarely reaches
+the confidence needs.
 """
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+from numba.cpython.unsafe.numbers import trailing_zeros
 
-from .kernel import (_LOW32, _ONE, _S32, M_HEIGHT, M_NODES, M_PARTS, M_STEPS, _below, _init_node,
-                     _splitmix)
+from .kernel import _LOW32, _ONE, _S32, M_HEIGHT, M_NODES, M_PARTS, M_STEPS, _below, _init_node, _splitmix
 
 KIND_BACKGROUND, KIND_LOOKALIKE, KIND_TARGET = 0, 1, 2
 #: places a simulation tracks at most (root places that fired + places that fire in it)
-MAX_TRACKED = 16
-_INV53 = 1.0 / 9007199254740992.0
-_S11 = np.uint64(11)
+MAX_TRACKED = 8
+_INV32 = 1.0 / 4294967296.0
+#: indices into the ``det`` vector (:meth:`.detection.DetectorSim.arrays`)
+D_F, D_Q, D_B, D_LQ, D_L1Q, D_LB, D_L1B, D_LPI, D_L1PI, D_EXIT, D_DEADLINE, D_ROOT_BEST = range(12)
 
 
 @njit(cache=True, nogil=True)
-def _unit(z):
-    """A uniform float in [0, 1) from 64 random bits (the top 53)."""
-    return np.float64(z >> _S11) * _INV53
+def _unit32(bits32):
+    """A uniform float in [0, 1) from 32 random bits."""
+    return np.float64(bits32) * _INV32
 
 
 @njit(cache=True, nogil=True)
@@ -64,151 +74,66 @@ def _logaddexp(a, b):
 
 
 @njit(cache=True, nogil=True)
-def _lodds(loc, dt, dla, dbg, prior_lodds, la0, bg0, log_pi, log_1mpi):
-    """Log-odds that the target is at ``loc`` after the simulated views (module docstring)."""
-    a0 = _logaddexp(log_pi + la0[loc], log_1mpi + bg0[loc])
-    a1 = _logaddexp(log_pi + la0[loc] + dla, log_1mpi + bg0[loc] + dbg)
-    return prior_lodds[loc] + dt - (a1 - a0)
+def place_lodds(prior, la0, bg0, dt, dla, dbg, log_pi, log_1mpi):
+    """Log-odds that the target is at a place with root log-odds ``prior`` and root type
+    evidence ``la0``/``bg0``, after simulated views adding ``dt`` (target), ``dla``
+    (look-alike) and ``dbg`` (background) to the log evidence (module docstring)."""
+    a0 = _logaddexp(log_pi + la0, log_1mpi + bg0)
+    a1 = _logaddexp(log_pi + la0 + dla, log_1mpi + bg0 + dbg)
+    return prior + dt - (a1 - a0)
 
 
 @njit(cache=True, nogil=True)
-def _evidence(t, fire, loc, p, j_in, ex, r_tab, det, prior_lodds, la0, bg0, t_ev):
-    """Add one view of tracked place ``t`` (fired or not) to its evidence; the exit code."""
-    r = min(max(r_tab[loc, p], 1e-6), 1.0 - 1e-6)
-    if not fire:
-        t_ev[t, 0] += np.log1p(-r)
-        t_ev[t, 1] += det[4]
-        t_ev[t, 2] += det[6]
-        return ex
-    t_ev[t, 0] += np.log(r)
-    t_ev[t, 1] += det[3]
-    t_ev[t, 2] += det[5]
-    if ex == 0 and _lodds(loc, t_ev[t, 0], t_ev[t, 1], t_ev[t, 2], prior_lodds, la0, bg0,
-                          det[7], det[8]) >= det[9]:
+def _fire(t, loc, p, j_in, ex, log_r, det, prior_lodds, la0, bg0, t_ev):
+    """Tracked place ``t`` fired in the view from ``p``: add the evidence; the exit code."""
+    t_ev[t, 0] += log_r[0, loc, p]
+    t_ev[t, 1] += det[D_LQ]
+    t_ev[t, 2] += det[D_LB]
+    if ex == 0 and place_lodds(prior_lodds[loc], la0[loc], bg0[loc], t_ev[t, 0], t_ev[t, 1], t_ev[t, 2],
+                               det[D_LPI], det[D_L1PI]) >= det[D_EXIT]:
         return 1 if j_in else 2
     return ex
 
 
 @njit(cache=True, nogil=True)
-def _track(loc, kind, t_loc, t_kind, t_ev, n_t):
-    """Start tracking ``loc``; the new count (unchanged when the set is full: −1 index)."""
-    if n_t >= t_loc.shape[0]:
-        return n_t, -1
-    t_loc[n_t], t_kind[n_t] = loc, kind
+def _track(loc, t_loc, t_ev, t_bits, slot_of, n_t):
+    """Start tracking ``loc`` in slot ``n_t`` (its kind is set by the caller); the new count."""
+    t_loc[n_t] = loc
     t_ev[n_t, 0] = t_ev[n_t, 1] = t_ev[n_t, 2] = 0.0
-    return n_t + 1, n_t
+    t_bits[loc >> 6] |= _ONE << np.uint64(loc & 63)
+    slot_of[loc] = n_t
+    return n_t + 1
 
 
 @njit(cache=True, nogil=True)
-def observe_step(p, j, s, seen, r_tab, fov_ptr, fov_idx, det, prior_lodds, la0, bg0,
-             t_loc, t_kind, t_ev, n_t):
-    """One simulated observation at pose ``p``: (rng state, o, exit, tracked count).
-
-    ``det`` = (f, q, b, log q, log(1 − q), log b, log(1 − b), log π, log(1 − π),
-    exit log-odds). ``t_ev[t]`` = (Σ log r or log(1 − r), Σ log q …, Σ log b …) of the
-    t-th tracked place over this simulation's views since it was first tracked. exit: 0
-    none, 1 with j in view, 2 elsewhere.
-    """
-    w = p >> 6
-    bit = _ONE << np.uint64(p & 63)
-    j_in = (seen[j, w] & bit) != 0
-    fired_j = False
-    if j_in:
-        s, z = _splitmix(s)
-        fired_j = _unit(z) < r_tab[j, p]
-    s, z = _splitmix(s)
-    fp_loc = -1
-    if _unit(z) < det[0]:  # a false positive somewhere in view, at the per-frame rate f
-        cnt = fov_ptr[p + 1] - fov_ptr[p]
-        if cnt > 0:
-            fp_loc = fov_idx[fov_ptr[p] + _below(z & _LOW32, cnt)]
-    if fp_loc == j:
-        fired_j = True
-        fp_loc = -1
-    any_fire = fired_j
-    j_tracked = False
-    ex = 0
+def _deadline_exit(j, det, prior_lodds, la0, bg0, t_loc, t_ev, n_t):
+    """The exit code of a deadline exit: 1 if the most probable place (tracked places and the
+    root's most probable one) is j, else 2."""
+    best_loc = np.int64(det[D_ROOT_BEST])
+    best = prior_lodds[best_loc]
     for t in range(n_t):
         loc = t_loc[t]
-        if (seen[loc, w] & bit) == 0:
-            continue
-        kind = t_kind[t]
-        if kind == KIND_TARGET:
-            fire = fired_j
-            j_tracked = True
-        elif loc == fp_loc:
-            fire = True
-            fp_loc = -1
-        else:
-            s, z = _splitmix(s)
-            fire = _unit(z) < (det[1] if kind == KIND_LOOKALIKE else det[2])
-        any_fire = any_fire or fire
-        ex = _evidence(t, fire, loc, p, j_in, ex, r_tab, det, prior_lodds, la0, bg0, t_ev)
-    if fired_j and not j_tracked:
-        n_t, t = _track(j, KIND_TARGET, t_loc, t_kind, t_ev, n_t)
-        if t >= 0:
-            ex = _evidence(t, True, j, p, j_in, ex, r_tab, det, prior_lodds, la0, bg0, t_ev)
-        elif ex == 0 and det[9] == -np.inf:
-            ex = 1
-    if fp_loc >= 0:
-        any_fire = True
-        # the new place's type given this one fire: P(la | h, fire) ∝ P(la | h) q
-        la = np.exp(det[7] + la0[fp_loc] + det[3])
-        bg = np.exp(det[8] + bg0[fp_loc] + det[5])
-        s, z = _splitmix(s)
-        kind = KIND_LOOKALIKE if _unit(z) * (la + bg) < la else KIND_BACKGROUND
-        n_t, t = _track(fp_loc, kind, t_loc, t_kind, t_ev, n_t)
-        if t >= 0:
-            ex = _evidence(t, True, fp_loc, p, j_in, ex, r_tab, det, prior_lodds, la0, bg0, t_ev)
-        elif ex == 0 and det[9] == -np.inf:
-            ex = 1 if j_in else 2
-    return s, 1 if any_fire else 0, ex, n_t
-
-
-@njit(cache=True, nogil=True)
-def _select(node, p, nl, acts, node_n, ch_n, ch_q, ucb_tab, ucb_c, random_untried, s):
-    """UCB1 over the legal actions, an untried one first (as :func:`.kernel.simulate`)."""
-    if random_untried:
-        n_untried = 0
-        for i in range(nl):
-            if ch_n[node, acts[p, i]] == 0:
-                n_untried += 1
-        if n_untried > 0:
-            s, z = _splitmix(s)
-            r = _below(z & _LOW32, n_untried)
-            for i in range(nl):
-                if ch_n[node, acts[p, i]] == 0:
-                    if r == 0:
-                        return i, s
-                    r -= 1
-    n_tab = ucb_tab.shape[1]
-    nn = node_n[node]
-    explore = ucb_c * (ucb_tab[0, nn] if nn < n_tab else np.sqrt(np.log(nn)))
-    best = -np.inf
-    a = 0
-    for i in range(nl):
-        bb = acts[p, i]
-        nb = ch_n[node, bb]
-        if nb == 0:
-            return i, s
-        if nb < n_tab:
-            v = ch_q[node, bb] * ucb_tab[1, nb] + explore * ucb_tab[2, nb]
-        else:
-            v = ch_q[node, bb] / nb + explore / np.sqrt(nb)
+        v = place_lodds(prior_lodds[loc], la0[loc], bg0[loc], t_ev[t, 0], t_ev[t, 1], t_ev[t, 2],
+                        det[D_LPI], det[D_L1PI])
         if v > best:
             best = v
-            a = i
-    return a, s
+            best_loc = loc
+    return 1 if best_loc == j else 2
 
 
 @njit(cache=True, nogil=True)
 def simulate_detector(succ, acts, nlegal, roll, roll_uniform, seen, rewards, ucb_tab, discount, ucb_c,
                       max_depth, expand_count, track_visits, random_untried, particles, root_pose,
-                      visited_bits, rng_state, n_sims, r_tab, fov_ptr, fov_idx, det, prior_lodds, la0, bg0,
-                      hot_loc, hot_pla, wrong_exit_reward, node_n, node_head, node_cnt, ch_n, ch_q,
+                      visited_bits, rng_state, n_sims, r_tab, log_r, fov_ptr, fov_idx, fov_bits, det, prior_lodds,
+                      la0, bg0, hot_loc, hot_pla, wrong_exit_reward, node_n, node_head, node_cnt, ch_n, ch_q,
                       ch_child, part_val, part_next, meta):
     """Up to ``n_sims`` simulations with calibrated observations (module docstring); the
-    arguments before ``r_tab`` and the return value are :func:`.kernel.simulate`'s."""
+    arguments before ``r_tab`` and the return value are :func:`.kernel.simulate`'s.
+
+    One loop serves the tree descent and the rollout (``in_tree``), so that the simulated
+    observation is written once and inline: a per-step call with array arguments would
+    cost more than the step itself.
+    """
     n_part = particles.shape[0]
     n_act = ch_n.shape[1]
     vis = visited_bits.copy()
@@ -218,10 +143,21 @@ def simulate_detector(succ, acts, nlegal, roll, roll_uniform, seen, rewards, ucb
     t_loc = np.empty(MAX_TRACKED, np.int64)
     t_kind = np.empty(MAX_TRACKED, np.int64)
     t_ev = np.empty((MAX_TRACKED, 3), np.float64)
+    # the tracked places as a bitset over locations (one AND per word with the pose's row of
+    # fov_bits finds those in view) and each one's slot
+    t_bits = np.zeros(fov_bits.shape[1], np.uint64)
+    slot_of = np.full(r_tab.shape[0], -1, np.int64)
+    n_t = 0
     cap_nodes = node_n.shape[0]
     cap_parts = part_val.shape[0]
+    sqrt_log = ucb_tab[0]
+    inv_n = ucb_tab[1]
+    inv_sqrt = ucb_tab[2]
+    n_tab = ucb_tab.shape[1]
     roll_w = roll.shape[1]
     n_hot = min(hot_loc.shape[0], MAX_TRACKED)
+    f = det[D_F]
+    first_fire_exits = det[D_EXIT] == -np.inf
     n_nodes = meta[M_NODES]
     n_parts = meta[M_PARTS]
     height = meta[M_HEIGHT]
@@ -236,22 +172,26 @@ def simulate_detector(succ, acts, nlegal, roll, roll_uniform, seen, rewards, ucb
         if track_visits:
             for w in range(vis.shape[0]):
                 vis[w] = visited_bits[w]
-        n_t = n_hot
+        for t in range(n_t):  # forget the previous simulation's places
+            slot_of[t_loc[t]] = -1
+            t_bits[t_loc[t] >> 6] = np.uint64(0)
+        n_t = 0
         for t in range(n_hot):  # the root's places that fired, each with its type drawn
-            t_loc[t] = hot_loc[t]
-            t_ev[t, 0] = t_ev[t, 1] = t_ev[t, 2] = 0.0
+            n_t = _track(hot_loc[t], t_loc, t_ev, t_bits, slot_of, n_t)
             if hot_loc[t] == j:
                 t_kind[t] = KIND_TARGET
             else:
                 s, z = _splitmix(s)
-                t_kind[t] = KIND_LOOKALIKE if _unit(z) < hot_pla[t] else KIND_BACKGROUND
+                t_kind[t] = KIND_LOOKALIKE if _unit32(z & _LOW32) < hot_pla[t] else KIND_BACKGROUND
         node = 0
         p = root_pose
         depth = 0
         plen = 0
         tail = 0.0
+        disc = 1.0
+        in_tree = True
         while True:
-            if depth > 0:
+            if in_tree and depth > 0:  # store the sampled state in every non-root node passed
                 part_val[n_parts] = j
                 part_next[n_parts] = node_head[node]
                 node_head[node] = n_parts
@@ -260,21 +200,119 @@ def simulate_detector(succ, acts, nlegal, roll, roll_uniform, seen, rewards, ucb
             nl = nlegal[p]
             if depth >= max_depth or nl == 0:
                 break
-            a, s = _select(node, p, nl, acts, node_n, ch_n, ch_q, ucb_tab, ucb_c, random_untried, s)
-            act = acts[p, a]
-            p2 = succ[p, a]
+            act = -1
+            if in_tree:  # UCB1, an untried action first (as kernel.simulate)
+                a = -1
+                if random_untried:
+                    n_untried = 0
+                    for i in range(nl):
+                        if ch_n[node, acts[p, i]] == 0:
+                            n_untried += 1
+                    if n_untried > 0:
+                        s, z = _splitmix(s)
+                        r = _below(z & _LOW32, n_untried)
+                        for i in range(nl):
+                            if ch_n[node, acts[p, i]] == 0:
+                                if r == 0:
+                                    a = i
+                                    break
+                                r -= 1
+                nn = node_n[node]
+                explore = ucb_c * (sqrt_log[nn] if nn < n_tab else np.sqrt(np.log(nn)))
+                best = -np.inf
+                for i in range(nl if a < 0 else 0):
+                    b = acts[p, i]
+                    nb = ch_n[node, b]
+                    if nb == 0:
+                        a = i
+                        break
+                    if nb < n_tab:
+                        v = ch_q[node, b] * inv_n[nb] + explore * inv_sqrt[nb]
+                    else:
+                        v = ch_q[node, b] / nb + explore / np.sqrt(nb)
+                    if v > best:
+                        best = v
+                        a = i
+                act = acts[p, a]
+                p2 = succ[p, a]
+            else:  # rollout: a uniform legal action
+                s, z = _splitmix(s)
+                p2 = roll[p, _below(z & _LOW32, roll_w)] if roll_uniform else roll[p, _below(z & _LOW32, nl)]
             w = p2 >> 6
             bit = _ONE << np.uint64(p2 & 63)
             rev = 1 if (vis[w] & bit) != 0 else 0
             if track_visits:
                 vis[w] |= bit
-            s, o, ex, n_t = observe_step(p2, j, s, seen, r_tab, fov_ptr, fov_idx, det, prior_lodds, la0, bg0,
-                                     t_loc, t_kind, t_ev, n_t)
+            # ---- the simulated observation at p2 (module docstring)
+            j_in = (seen[j, w] & bit) != 0
+            s, z = _splitmix(s)  # high 32 bits: the target's fire; low 32: a false positive's
+            fired_j = j_in and _unit32(z >> _S32) < r_tab[j, p2]
+            fp_loc = -1
+            if _unit32(z & _LOW32) < f:
+                cnt = fov_ptr[p2 + 1] - fov_ptr[p2]
+                if cnt > 0:
+                    s, z = _splitmix(s)
+                    fp_loc = fov_idx[fov_ptr[p2] + _below(z & _LOW32, cnt)]
+                    if fp_loc == j:
+                        fired_j = True
+                        fp_loc = -1
+            o = 1 if fired_j or fp_loc >= 0 else 0
+            ex = 0
+            if n_t > 0 or o == 1:
+                for ww in range(t_bits.shape[0]):  # the tracked places in view
+                    m = t_bits[ww] & fov_bits[p2, ww]
+                    while m != 0:
+                        loc = (ww << 6) + trailing_zeros(m)
+                        m &= m - _ONE
+                        t = slot_of[loc]
+                        kind = t_kind[t]
+                        if kind == KIND_TARGET:
+                            fire = fired_j
+                        elif loc == fp_loc:
+                            fire = True
+                            fp_loc = -1
+                        else:
+                            s, z = _splitmix(s)
+                            fire = _unit32(z & _LOW32) < (det[D_Q] if kind == KIND_LOOKALIKE else det[D_B])
+                        if fire:
+                            o = 1
+                            ex = _fire(t, loc, p2, j_in, ex, log_r, det, prior_lodds, la0, bg0, t_ev)
+                        else:
+                            t_ev[t, 0] += log_r[1, loc, p2]
+                            t_ev[t, 1] += det[D_L1Q]
+                            t_ev[t, 2] += det[D_L1B]
+                if fired_j and slot_of[j] < 0:  # the target's first fire in this simulation
+                    if n_t < MAX_TRACKED:
+                        t_kind[n_t] = KIND_TARGET
+                        n_t = _track(j, t_loc, t_ev, t_bits, slot_of, n_t)
+                        ex = _fire(n_t - 1, j, p2, j_in, ex, log_r, det, prior_lodds, la0, bg0, t_ev)
+                    elif first_fire_exits and ex == 0:
+                        ex = 1
+                if fp_loc >= 0:  # a new place fired: its type given that fire, P(la | h) q ∝
+                    la = np.exp(det[D_LPI] + la0[fp_loc] + det[D_LQ])
+                    bg = np.exp(det[D_L1PI] + bg0[fp_loc] + det[D_LB])
+                    s, z = _splitmix(s)
+                    if n_t < MAX_TRACKED:
+                        t_kind[n_t] = KIND_LOOKALIKE if _unit32(z & _LOW32) * (la + bg) < la else KIND_BACKGROUND
+                        n_t = _track(fp_loc, t_loc, t_ev, t_bits, slot_of, n_t)
+                        ex = _fire(n_t - 1, fp_loc, p2, j_in, ex, log_r, det, prior_lodds, la0, bg0, t_ev)
+                    elif first_fire_exits and ex == 0:
+                        ex = 1 if j_in else 2
+            if ex == 0 and depth + 1 >= det[D_DEADLINE]:
+                ex = _deadline_exit(j, det, prior_lodds, la0, bg0, t_loc, t_ev, n_t)
+            reward = rewards[rev] if ex == 0 else (rewards[2 + rev] if ex == 1 else wrong_exit_reward)
+            depth += 1
+            if not in_tree:
+                tail += disc * reward
+                disc *= discount
+                p = p2
+                if ex != 0:
+                    break
+                continue
             path_node[plen] = node
             path_act[plen] = act
-            path_r[plen] = rewards[rev] if ex == 0 else (rewards[2 + rev] if ex == 1 else wrong_exit_reward)
+            path_r[plen] = reward
             plen += 1
-            depth += 1
             if ex != 0:
                 break
             col = act + o * n_act
@@ -288,39 +326,18 @@ def simulate_detector(succ, acts, nlegal, roll, roll_uniform, seen, rewards, ucb
                     height = depth
             p = p2
             if child < 0:
-                disc = 1.0
-                while depth < max_depth:
-                    s, z = _splitmix(s)
-                    if roll_uniform:
-                        p = roll[p, _below(z & _LOW32, roll_w)]
-                    else:
-                        nl = nlegal[p]
-                        p = roll[p, _below(z & _LOW32, nl)] if nl > 0 else -1
-                    if p < 0:
-                        break
-                    w = p >> 6
-                    bit = _ONE << np.uint64(p & 63)
-                    rev = 1 if (vis[w] & bit) != 0 else 0
-                    s, o, ex, n_t = observe_step(p, j, s, seen, r_tab, fov_ptr, fov_idx, det, prior_lodds, la0,
-                                             bg0, t_loc, t_kind, t_ev, n_t)
-                    tail += disc * (rewards[rev] if ex == 0 else (rewards[2 + rev] if ex == 1
-                                                                 else wrong_exit_reward))
-                    depth += 1
-                    if ex != 0:
-                        break
-                    if track_visits:
-                        vis[w] |= bit
-                    disc *= discount
-                break
-            node = child
+                in_tree = False
+            else:
+                node = child
+        # ---- back up the discounted return along the path
         g = tail
         node_n[0] += 1
         for i in range(plen - 1, -1, -1):
             g = path_r[i] + discount * g
             nd = path_node[i]
-            bb = path_act[i]
-            ch_n[nd, bb] += 1
-            ch_q[nd, bb] += g
+            b = path_act[i]
+            ch_n[nd, b] += 1
+            ch_q[nd, b] += g
             if i > 0:
                 node_n[nd] += 1
         if plen > 0 and path_node[plen - 1] != node:

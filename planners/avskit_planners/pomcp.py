@@ -310,7 +310,7 @@ class POMCPPlanner(Planner):
         d = self.detsim
         state = self._termination.planning_state() if self._termination is not None else self._fixed_state
         det, prior, la0, bg0, hot, pla = d.arrays(state)
-        return (d.r_tab, d.fov_ptr, d.fov_idx, det, prior, la0, bg0, hot, pla, float(self.options.wrong_exit_reward))
+        return (d.r_tab, d.log_r, d.fov_ptr, d.fov_idx, d.fov_bits, det, prior, la0, bg0, hot, pla, float(self.options.wrong_exit_reward))
 
     def root_statistics(self) -> tuple[np.ndarray, np.ndarray]:
         """Visit counts and mean Q per action at the root (NaN where untried), for inspection."""

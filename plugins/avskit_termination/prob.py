@@ -365,8 +365,10 @@ class ProbTermination(TerminationRule):
         if self.options.model != "derived":
             return None
         conf = self.options.confidence if self.exit_rule == "posterior" else None
+        dl = self.options.deadline
         return DetectorBelief(model=self.dm, lookalike=self.lookalike, posterior=self.R, log_la=self.log_la,
-                              log_bg=self.log_bg, fired=np.flatnonzero(self.near_fired), confidence=conf)
+                              log_bg=self.log_bg, fired=np.flatnonzero(self.near_fired), confidence=conf,
+                              deadline_steps=max(1, dl - self.moves) if dl else None)
 
     def state(self):
         return {"R": self.R, "D": self.D, "tau": self.tau if self.exit_rule == "tau" else self.options.confidence}

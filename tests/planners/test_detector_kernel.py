@@ -8,100 +8,84 @@ import pytest
 
 from avskit.formats.calibration import DetectionModel, DetectorBelief, LookalikeModel
 from avskit_planners.detection import DetectorSim
-from avskit_planners.detector_kernel import KIND_BACKGROUND, KIND_LOOKALIKE, KIND_TARGET, MAX_TRACKED, observe_step
-from avskit_planners.pomcp import POMCPOptions, POMCPPlanner, pack_bits
+from avskit_planners.pomcp import POMCPOptions, POMCPPlanner
 
 N_DRAWS = 20000
+WRONG = 1e6  # the reward of a wrong exit, so that ch_q counts right and wrong exits apart
 
 
-def tables(L: np.ndarray, recall: float, f: float, q: float, b: float, pi: float, exit_lodds: float = np.inf):
-    """Kernel inputs for visibility ``L`` (n, k) with one recall everywhere."""
-    n, k = L.shape
+def one_step(view, j, *, recall=0.7, f=0.0, q=0.3, b=1e-6, pi=0.1, kinds=None, confidence=1.0, posterior=None):
+    """N_DRAWS one-step simulations from pose 0 to pose 1, which sees the locations in
+    ``view`` (of 3); the target at ``j``; ``kinds`` {location: "la" | "bg"} are root places
+    that fired, of that type. Returns (fraction of o = 1 among the steps that did not
+    exit, fraction of right exits, fraction of wrong exits)."""
+    nxt = np.array([[1, -1, -1, -1], [0, -1, -1, -1]], np.int32)
+    L = np.zeros((2, 3), bool)
+    L[1, list(view)] = True
+    planner = POMCPPlanner(POMCPOptions(n_sims=N_DRAWS, max_depth=1, expand_count=1, discount=1.0, found_reward=1.0,
+                                        move_cost=0.0, revisit_penalty=0.0, wrong_exit_reward=WRONG,
+                                        observation="calibrated"))
+    planner.setup(nxt, L, 0)
     model = DetectionModel(recall=recall, fp_rate=f, sigma=0.3, source="test")
-    sim = DetectorSim.for_scene(L, None, None, model)
-    det = np.array([f, q, b, np.log(q), np.log1p(-q), np.log(b), np.log1p(-b), np.log(pi), np.log1p(-pi),
-                    exit_lodds])
-    return sim, det, pack_bits(L.T)
-
-
-def frequencies(L, j, pose, *, recall=0.7, f=0.0, q=0.3, b=1e-6, pi=0.1, tracked=(), exit_lodds=np.inf,
-                prior=None):
-    """Fractions of o = 1 and of each exit code over many independent draws."""
-    sim, det, seen = tables(L, recall, f, q, b, pi, exit_lodds)
-    k = L.shape[1]
-    prior = np.zeros(k) if prior is None else prior
-    la0, bg0 = np.zeros(k), np.zeros(k)
-    o_count, exits = 0, np.zeros(3)
-    s = np.uint64(12345)
-    for _ in range(N_DRAWS):
-        t_loc = np.zeros(MAX_TRACKED, np.int64)
-        t_kind = np.zeros(MAX_TRACKED, np.int64)
-        t_ev = np.zeros((MAX_TRACKED, 3))
-        for i, (loc, kind) in enumerate(tracked):
-            t_loc[i], t_kind[i] = loc, kind
-        s, o, ex, _ = observe_step(pose, j, s, seen, sim.r_tab, sim.fov_ptr, sim.fov_idx, det, prior, la0, bg0,
-                                   t_loc, t_kind, t_ev, len(tracked))
-        s = np.uint64(s)  # numba hands the uint64 state back as a Python int
-        o_count += o
-        exits[ex] += 1
-    return o_count / N_DRAWS, exits / N_DRAWS
+    kinds = kinds or {}
+    log_la = np.array([50.0 if kinds.get(m) == "la" else -50.0 if kinds.get(m) == "bg" else 0.0 for m in range(3)])
+    state = DetectorBelief(model=model, lookalike=LookalikeModel(q=q, b=b, pi=pi),
+                           posterior=np.full(3, 1 / 3) if posterior is None else posterior, log_la=log_la,
+                           log_bg=np.zeros(3), fired=np.array(sorted(kinds), int), confidence=confidence)
+    planner.setup_detector(DetectorSim.for_scene(L, None, None, model), state)
+    planner.plan(np.full(8, j, np.int32), 0, np.zeros(2, bool), np.random.default_rng(7))
+    tree = planner.tree
+    c0, c1 = (int(tree.node_cnt[c]) if c >= 0 else 0 for c in (tree.ch_child[0, 0], tree.ch_child[0, 4]))
+    wrong = int(tree.ch_q[0, 0] // WRONG)
+    right = N_DRAWS - c0 - c1 - wrong
+    return c1 / max(c0 + c1, 1), right / N_DRAWS, wrong / N_DRAWS
 
 
 def binomial_ok(freq: float, p: float) -> bool:
     return abs(freq - p) <= 4 * np.sqrt(p * (1 - p) / N_DRAWS) + 1e-9
 
 
-# pose 0 sees locations 0 and 1; pose 1 sees location 2 only
-L = np.array([[True, True, False], [False, False, True]])
-
-
 def test_a_target_in_view_is_detected_at_its_recall():
-    freq, _ = frequencies(L, j=0, pose=0, recall=0.7)
-    assert binomial_ok(freq, 0.7)
+    o, right, wrong = one_step([0, 1], j=0, recall=0.7)
+    assert binomial_ok(o, 0.7) and right == wrong == 0.0
 
 
 def test_a_target_out_of_view_is_never_detected_without_false_positives():
-    freq, _ = frequencies(L, j=2, pose=0, recall=0.7)
-    assert freq == 0.0
+    assert one_step([0, 1], j=2, recall=0.7)[0] == 0.0
 
 
 def test_false_positives_fire_at_the_per_frame_rate():
-    freq, _ = frequencies(L, j=2, pose=0, recall=0.7, f=0.2)
-    assert binomial_ok(freq, 0.2)
+    assert binomial_ok(one_step([0, 1], j=2, recall=0.7, f=0.2)[0], 0.2)
 
 
 def test_a_lookalike_in_view_fires_at_its_rate_and_a_background_place_at_b():
-    freq, _ = frequencies(L, j=2, pose=0, q=0.33, tracked=[(1, KIND_LOOKALIKE)])
-    assert binomial_ok(freq, 0.33)
-    freq, _ = frequencies(L, j=2, pose=0, b=0.05, tracked=[(1, KIND_BACKGROUND)])
-    assert binomial_ok(freq, 0.05)
-    # out of view, a look-alike is silent
-    freq, _ = frequencies(L, j=0, pose=1, recall=0.0, q=0.9, tracked=[(1, KIND_LOOKALIKE)])
-    assert freq == 0.0
+    assert binomial_ok(one_step([0, 1], j=2, q=0.33, kinds={1: "la"})[0], 0.33)
+    assert binomial_ok(one_step([0, 1], j=2, b=0.05, kinds={1: "bg"})[0], 0.05)
+    assert one_step([0], j=2, q=0.9, kinds={1: "la"})[0] == 0.0  # out of view, a look-alike is silent
 
 
-def test_target_and_lookalike_together_fire_at_one_minus_both_silent():
-    freq, _ = frequencies(L, j=0, pose=0, recall=0.5, q=0.4, tracked=[(1, KIND_LOOKALIKE), (0, KIND_TARGET)])
-    assert binomial_ok(freq, 1 - 0.5 * 0.6)
+def test_target_and_lookalike_together_fire_unless_both_are_silent():
+    assert binomial_ok(one_step([0, 1], j=0, recall=0.5, q=0.4, kinds={1: "la"})[0], 1 - 0.5 * 0.6)
 
 
 def test_first_detection_exit_is_right_iff_the_target_is_in_view():
-    # exit log-odds −inf: the first fire ends the simulation (POMP's termination)
-    _, exits = frequencies(L, j=0, pose=0, recall=0.6, exit_lodds=-np.inf)
-    assert binomial_ok(exits[1], 0.6) and exits[2] == 0.0
-    _, exits = frequencies(L, j=2, pose=0, f=0.3, exit_lodds=-np.inf)
-    assert binomial_ok(exits[2], 0.3) and exits[1] == 0.0
+    # no exit threshold (confidence None): the first fire ends the simulation (POMP's termination)
+    _, right, wrong = one_step([0, 1], j=0, recall=0.6, confidence=None)
+    assert binomial_ok(right, 0.6) and wrong == 0.0
+    _, right, wrong = one_step([0, 1], j=2, f=0.3, confidence=None)
+    assert binomial_ok(wrong, 0.3) and right == 0.0
 
 
 def test_the_exit_threshold_is_the_posterior_of_the_lookalike_model():
     """One fire at j: log-odds = prior + log r − log(π q + (1 − π) b) (fresh evidence)."""
     recall, q, b, pi = 0.8, 0.3, 0.01, 0.1
-    prior = np.full(3, np.log(0.2 / 0.8))
-    after = prior[0] + np.log(recall) - np.log(pi * q + (1 - pi) * b)
-    _, exits = frequencies(L, j=0, pose=0, recall=recall, q=q, b=b, pi=pi, prior=prior, exit_lodds=after - 1e-9)
-    assert binomial_ok(exits[1], recall)
-    _, exits = frequencies(L, j=0, pose=0, recall=recall, q=q, b=b, pi=pi, prior=prior, exit_lodds=after + 1e-6)
-    assert exits[1] == 0.0
+    post = np.array([0.2, 0.4, 0.4])
+    after = np.log(0.2 / 0.8) + np.log(recall) - np.log(pi * q + (1 - pi) * b)
+    conf = 1 / (1 + np.exp(-after))
+    _, right, _ = one_step([0, 1], j=0, recall=recall, q=q, b=b, pi=pi, posterior=post, confidence=conf * (1 - 1e-9))
+    assert binomial_ok(right, recall)
+    _, right, _ = one_step([0, 1], j=0, recall=recall, q=q, b=b, pi=pi, posterior=post, confidence=conf * (1 + 1e-6))
+    assert right == 0.0
 
 
 def corridor_L(m: int):
@@ -170,3 +154,36 @@ def test_a_static_belief_exits_at_the_first_detection():
     det, prior, la0, bg0, hot, pla = sim.arrays(state)
     assert det[9] == pytest.approx(np.log(99.0))
     assert prior[0] == pytest.approx(0.0) and list(hot) == [0] and pla[0] == pytest.approx(0.05)
+
+
+def test_a_deadline_exit_is_right_iff_the_most_probable_place_is_the_target():
+    """The deadline on the first step: the root's most probable place (0) is where PD exits."""
+    post = np.array([0.6, 0.2, 0.2])
+    for j, expect_right in ((0, True), (2, False)):
+        nxt = np.array([[1, -1, -1, -1], [0, -1, -1, -1]], np.int32)
+        L = np.array([[False] * 3, [False, False, True]])
+        planner = POMCPPlanner(POMCPOptions(n_sims=200, max_depth=3, discount=1.0, found_reward=1.0, move_cost=0.0,
+                                            revisit_penalty=0.0, wrong_exit_reward=WRONG, observation="calibrated"))
+        planner.setup(nxt, L, 0)
+        model = DetectionModel(recall=0.0, fp_rate=0.0, sigma=0.3, source="test")
+        state = DetectorBelief(model=model, lookalike=LookalikeModel(q=0.3, b=0.01, pi=0.1), posterior=post,
+                               log_la=np.zeros(3), log_bg=np.zeros(3), fired=np.zeros(0, int), confidence=0.99,
+                               deadline_steps=1)
+        planner.setup_detector(DetectorSim.for_scene(L, None, None, model), state)
+        planner.plan(np.full(4, j, np.int32), 0, np.zeros(2, bool), np.random.default_rng(0))
+        assert planner.tree.ch_q[0, 0] == (200.0 if expect_right else 200 * WRONG)
+
+
+def test_pd_hands_the_planner_its_state():
+    from avskit.api import build_components, load_scene
+    from avskit.run.episode import run_episode
+
+    scene = load_scene("easy")
+    _, comps = build_components("pomp-da-pd", detector="sim", options={"planner": {"n_sims": "64"}})
+    rec = run_episode(scene, sorted(scene.targets)[0], int(scene.targets[sorted(scene.targets)[0]].starts[0]),
+                      comps, seed=3, method="pomp-da-pd")
+    state = comps.termination.planning_state()
+    assert state.confidence == comps.termination.options.confidence
+    assert state.deadline_steps == max(1, 150 - comps.termination.moves)
+    assert state.posterior is comps.termination.R and comps.planner.detsim is not None
+    assert rec.path_length > 0
