@@ -117,8 +117,9 @@ class FrameSource(Protocol):
     Optional (not a member of the protocol, so sources without it still are FrameSources):
     ``crop(pose, box, scale)`` → H'×W'×3 uint8 BGR of ``box`` = (x0, y0, x1, y1), in
     stored-frame pixels (inclusive, floats allowed), as it looks in the frame at ``scale`` ×
-    the stored size (the camera scaled to it), up to the source's ``max_crop_scale`` (the
-    camera's resolution); deterministic; a :class:`SceneError` for a bad box or scale. Call
+    the stored size (:func:`scaled_size`, the camera scaled to it): the pixels
+    :func:`crop_window` gives, up to the source's ``max_crop_scale`` (the camera's
+    resolution); deterministic; a :class:`SceneError` for a bad box or scale. Call
     it through :func:`frame_crop`, which says clearly when a source has no crops
     (docs/scenes.md, "High-resolution crops").
     """
@@ -128,6 +129,48 @@ class FrameSource(Protocol):
     def depth(self, pose: int) -> np.ndarray: ...
 
     def target_views(self, instance_id: int) -> list[np.ndarray]: ...
+
+
+def scaled_size(image_size: tuple[int, int], scale: float, max_scale: float) -> tuple[int, int]:
+    """(W', H') = round(scale × (W, H)); :class:`SceneError` for a scale outside (0, max_scale]."""
+    try:
+        s = float(scale)
+    except (TypeError, ValueError):
+        raise SceneError(f"crop scale must be a number, got {scale!r}") from None
+    if not (math.isfinite(s) and s > 0):
+        raise SceneError(f"crop scale must be a positive number, got {scale!r}")
+    if s > max_scale * (1 + 1e-9):
+        raise SceneError(f"crop scale {s:g} is above what these frames can give ({max_scale:g} × the stored "
+                         f"{image_size[0]}×{image_size[1]} frames: the camera's resolution)")
+    W, H = int(image_size[0]), int(image_size[1])
+    return max(1, int(round(W * s))), max(1, int(round(H * s)))
+
+
+def crop_window(box, image_size: tuple[int, int], size: tuple[int, int]) -> tuple[int, int, int, int]:
+    """(r0, r1, c0, c1), half-open, in pixels of the frame at ``size``, covering ``box``.
+
+    ``box`` = (x0, y0, x1, y1) in stored-frame pixels, inclusive (AVD's convention; floats
+    allowed): it spans ``[x0, x1 + 1) × [y0, y1 + 1)``, which at ``size`` is
+    ``[x0·fx, (x1 + 1)·fx)`` with fx = W' / W, rounded outwards and clipped to the frame.
+    An integer box and an integer scale give exactly ``[x0·s, (x1 + 1)·s)``.
+    :class:`SceneError` for a box that is not four finite numbers with x0 ≤ x1, y0 ≤ y1, or
+    that lies outside the frame.
+    """
+    try:
+        x0, y0, x1, y1 = (float(v) for v in np.asarray(box, dtype=float).reshape(-1)[:4])
+        if np.asarray(box).size < 4:
+            raise ValueError
+    except (TypeError, ValueError):
+        raise SceneError(f"a crop box must be four numbers (x0, y0, x1, y1), got {box!r}") from None
+    if not all(map(math.isfinite, (x0, y0, x1, y1))) or x1 < x0 or y1 < y0:
+        raise SceneError(f"a crop box must be finite with x0 ≤ x1 and y0 ≤ y1, got {(x0, y0, x1, y1)}")
+    (W, H), (SW, SH) = image_size, size
+    fx, fy = SW / W, SH / H
+    c0, c1 = max(int(math.floor(x0 * fx + 1e-9)), 0), min(int(math.ceil((x1 + 1) * fx - 1e-9)), SW)
+    r0, r1 = max(int(math.floor(y0 * fy + 1e-9)), 0), min(int(math.ceil((y1 + 1) * fy - 1e-9)), SH)
+    if c1 <= c0 or r1 <= r0:
+        raise SceneError(f"crop box {(x0, y0, x1, y1)} lies outside the {W}×{H} frame")
+    return r0, r1, c0, c1
 
 
 def max_crop_scale(frames) -> float:

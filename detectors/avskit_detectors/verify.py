@@ -39,6 +39,8 @@ COEFFICIENTS: dict[str, tuple[float, float, float]] = {
     "orb": (0.987, -0.127, -2.205),
 }
 VERIFIERS = ("none",) + tuple(COEFFICIENTS)
+#: refinement (hist only): context around the proposal, and a colour's share of a view to count
+REFINE_PAD, REFINE_MIN_MASS = 0.5, 0.03
 _HIST_BINS, _HIST_RANGES = [18, 8], [0, 180, 0, 256]
 _ORB_PAD = 0.25
 
@@ -109,9 +111,36 @@ class Verifier:
         d = self._orb.describe(crop)
         return min(max(self._orb.inliers(d, r) for r in self._refs), 30) / 30.0
 
-    def padding(self) -> float:
+    def padding(self, refine: bool = False) -> float:
         """Context added around a box (fraction of its size on each side) before cropping."""
-        return _ORB_PAD if self.kind == "orb" else 0.0
+        return _ORB_PAD if self.kind == "orb" else (REFINE_PAD if refine else 0.0)
+
+    def refine(self, crop: np.ndarray, inner: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+        """The box of the target-coloured blob of ``crop`` that covers most of ``inner``.
+
+        ``inner`` = (c0, r0, c1, r1), inclusive crop pixels: the proposal. Target-coloured
+        = the hue–saturation bins holding ≥ 3 % of a view's pixels and at least as frequent
+        in the views as in the crop (Swain and Ballard's ratio histogram: the background's
+        colours, frequent in the crop, drop out); opened with a 3 × 3 square. Returns
+        ``inner`` when no blob touches it."""
+        import cv2
+
+        hsv = cv2.cvtColor(np.ascontiguousarray(crop[..., :3]), cv2.COLOR_BGR2HSV)
+        here = cv2.calcHist([hsv], [0, 1], None, _HIST_BINS, _HIST_RANGES)
+        cv2.normalize(here, here, 1, 0, cv2.NORM_L1)
+        ref = np.maximum.reduce(self._refs)
+        keep = ((ref >= REFINE_MIN_MASS) & (ref >= here)).astype(np.float32) * 255
+        mask = (cv2.calcBackProject([hsv], [0, 1], keep, _HIST_RANGES, 1) > 0).astype(np.uint8)
+        mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((3, 3), np.uint8))
+        n, lab, st, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+        c0, r0, c1, r1 = inner
+        counts = np.bincount(lab[max(r0, 0):r1 + 1, max(c0, 0):c1 + 1].ravel(), minlength=n)
+        counts[0] = 0
+        k = int(np.argmax(counts))
+        if counts[k] == 0:
+            return inner
+        x, y, w, h = (int(v) for v in st[k, :4])
+        return x, y, x + w - 1, y + h - 1
 
     def rescore(self, score: float, m: float, bias: float = 0.0) -> float:
         a, b, c = self.coef
@@ -127,31 +156,66 @@ def crop_scale(box, crop_px: int, max_scale: float) -> float:
 
 
 def verify(frames, pose: int, boxes: np.ndarray, scores: np.ndarray, verifier: Verifier, *,
-           min_score: float, crop_px: int, max_scale: float, bias: float = 0.0,
-           timings: dict | None = None) -> np.ndarray:
-    """New scores of ``boxes`` ((n, 4), stored-frame pixels, inclusive) in the frame of ``pose``.
+           min_score: float, crop_px: int, max_scale: float, bias: float = 0.0, refine: bool = False,
+           image_size: tuple[int, int] | None = None, timings: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(boxes, scores) of ``boxes`` ((n, 4), stored-frame pixels, inclusive) after verification.
 
-    Proposals below ``min_score`` keep their score; the others are cropped at
+    Proposals below ``min_score`` are left as they are; the others are cropped at
     :func:`crop_scale` (at most ``max_scale``, the frame source's ``max_crop_scale`` or less),
-    matched and re-scored (:meth:`Verifier.rescore`). ``timings`` (optional) accumulates
-    ``crop_s``, ``match_s`` and ``crops``."""
+    matched and re-scored (:meth:`Verifier.rescore`). With ``refine`` (needs ``image_size``,
+    the stored frames' (W, H)), the crop takes half the box's size around it, the box becomes
+    the target-coloured blob found in it (:meth:`Verifier.refine`) and that is matched.
+    ``timings`` (optional) accumulates ``crop_s``, ``match_s`` and ``crops``."""
     import time
 
-    from avskit.scene.model import frame_crop
+    from avskit.scene.model import crop_window, frame_crop, scaled_size
 
-    out = np.array(scores, dtype=float, copy=True)
-    for i, (b, s) in enumerate(zip(np.asarray(boxes, dtype=float).reshape(-1, 4), out)):
+    out_b = np.array(boxes, dtype=float, copy=True).reshape(-1, 4)
+    out_s = np.array(scores, dtype=float, copy=True).reshape(-1)
+    pad = verifier.padding(refine)
+    for i, (b, s) in enumerate(zip(out_b.copy(), out_s)):
         if s < min_score:
             continue
-        pad = verifier.padding()
         w, h = b[2] - b[0] + 1, b[3] - b[1] + 1
         box = (b[0] - pad * w, b[1] - pad * h, b[2] + pad * w, b[3] + pad * h)
+        scale = crop_scale(b, crop_px, max_scale)
         t0 = time.perf_counter()
-        crop = frame_crop(frames, pose, box, crop_scale(b, crop_px, max_scale))
+        crop = frame_crop(frames, pose, box, scale)
         t1 = time.perf_counter()
-        out[i] = verifier.rescore(s, verifier.match(crop), bias)
+        if refine:
+            size = scaled_size(image_size, scale, max_scale)
+            r0, _, c0, _ = crop_window(box, image_size, size)
+            fx, fy = size[0] / image_size[0], size[1] / image_size[1]
+            inner = (int(b[0] * fx) - c0, int(b[1] * fy) - r0, int((b[2] + 1) * fx) - 1 - c0,
+                     int((b[3] + 1) * fy) - 1 - r0)
+            x0, y0, x1, y1 = verifier.refine(crop, inner)
+            if x1 - x0 + 1 < fx or y1 - y0 + 1 < fy:  # a blob below a stored pixel: keep the box
+                x0, y0, x1, y1 = (max(v, 0) for v in inner)
+            crop = crop[y0:y1 + 1, x0:x1 + 1]
+            nx0, ny0 = (x0 + c0) / fx, (y0 + r0) / fy
+            out_b[i] = (nx0, ny0, max((x1 + 1 + c0) / fx - 1, nx0), max((y1 + 1 + r0) / fy - 1, ny0))
+        out_s[i] = verifier.rescore(s, verifier.match(crop), bias)
         if timings is not None:
             timings["crop_s"] = timings.get("crop_s", 0.0) + t1 - t0
             timings["match_s"] = timings.get("match_s", 0.0) + time.perf_counter() - t1
             timings["crops"] = timings.get("crops", 0) + 1
-    return out
+    return out_b, out_s
+
+
+def nms(boxes: np.ndarray, scores: np.ndarray, iou: float) -> np.ndarray:
+    """Indices kept by greedy non-maximum suppression (inclusive pixel boxes), best first."""
+    b = np.asarray(boxes, dtype=float).reshape(-1, 4)
+    order = list(np.argsort(-np.asarray(scores, dtype=float), kind="stable"))
+    area = (b[:, 2] - b[:, 0] + 1) * (b[:, 3] - b[:, 1] + 1)
+    keep = []
+    while order:
+        i = order.pop(0)
+        keep.append(i)
+        if not order:
+            break
+        rest = np.array(order)
+        iw = np.clip(np.minimum(b[i, 2], b[rest, 2]) - np.maximum(b[i, 0], b[rest, 0]) + 1, 0, None)
+        ih = np.clip(np.minimum(b[i, 3], b[rest, 3]) - np.maximum(b[i, 1], b[rest, 1]) + 1, 0, None)
+        inter = iw * ih
+        order = [int(j) for j, o in zip(rest, inter / (area[i] + area[rest] - inter)) if o <= iou]
+    return np.array(keep, dtype=np.int64)

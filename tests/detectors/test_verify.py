@@ -69,7 +69,7 @@ def test_verify_rescores_only_proposals_above_min_score():
     boxes = np.array([[20, 10, 79, 39], [90, 50, 149, 79], [0, 0, 9, 9]], float)
     scores = np.array([0.95, 0.95, 0.2])
     timings = {}
-    new = verify(src, 3, boxes, scores, Verifier("hist", [RED_WHITE]), min_score=0.3, crop_px=96, max_scale=4.0,
+    _, new = verify(src, 3, boxes, scores, Verifier("hist", [RED_WHITE]), min_score=0.3, crop_px=96, max_scale=4.0,
                  timings=timings)
     assert new[0] > 0.9 > new[1] and new[2] == 0.2  # the target kept, the other colours rejected, the weak one untouched
     assert [c[0] for c in src.calls] == [3, 3] and timings["crops"] == 2
@@ -128,3 +128,23 @@ def test_tdid_verify_option(tmp_path):
     assert len(got) == len(raw) and [g.score for g in got] == sorted((g.score for g in got), reverse=True)
     assert sorted(g.box for g in got) == sorted(r.box for r in raw)  # the same boxes, re-scored
     assert det.default_calibration() is None  # the shipped calibration is not for a verified tdid
+
+
+def test_refine_moves_a_misplaced_box_onto_the_target():
+    frame = np.full((90, 160, 3), (120, 125, 130), np.uint8)  # a grey wall
+    frame[30:60, 50:65] = cv_resize(RED_WHITE, (15, 30))
+    src = Cropping(frame)
+    off = np.array([[57, 40, 71, 69]], float)  # half a width right, a third down: IoU 0.25
+    boxes, scores = verify(src, 0, off, np.array([0.8]), Verifier("hist", [RED_WHITE]), min_score=0.3, crop_px=15,
+                           max_scale=1.0, refine=True, image_size=(160, 90))
+    assert np.allclose(boxes[0], [50, 30, 64, 59], atol=1)
+    plain = verify(src, 0, off, np.array([0.8]), Verifier("hist", [RED_WHITE]), min_score=0.3, crop_px=15,
+                   max_scale=1.0)[1]
+    assert scores[0] > plain[0]  # the blob matches the views better than the misplaced box
+
+
+def test_nms_drops_boxes_that_refinement_made_coincide():
+    from avskit_detectors.verify import nms
+
+    b = np.array([[0, 0, 9, 9], [0, 0, 9, 9], [20, 20, 29, 29], [1, 0, 10, 9]], float)
+    assert list(nms(b, np.array([0.5, 0.9, 0.7, 0.8]), 0.3)) == [1, 2]

@@ -75,6 +75,7 @@ class TDIDDetector(Detector):
         verify: str = field(default="none", metadata={"help": "re-score each proposal scoring >= verify_min_score on a high-resolution crop of its box against the target's views (avskit_detectors/verify.py): none | hist (colour histogram) | orb (ORB keypoints + RANSAC); needs a frame source with crop() (docs/scenes.md)"})
         verify_min_score: float = field(default=0.3, metadata={"min": 0, "max": 1, "help": "proposals scoring at least this are verified (the others keep their score)"})
         verify_bias: float = field(default=0.0, metadata={"min": -20, "max": 20, "help": "added to the verifier's logit: > 0 keeps more proposals (recall), < 0 fewer (precision)"})
+        verify_refine: bool = field(default=False, metadata={"help": "with verify=hist: before matching, move each verified box onto the target-coloured blob found in a crop of twice its size (verify.py: Verifier.refine)"})
         verify_px: int = field(default=96, metadata={"min": 8, "max": 1024, "help": "crops are taken at the scale that makes the box's longer side about this many pixels"})
         verify_scale: float = field(default=0.0, metadata={"min": 0, "max": 64, "help": "largest crop scale (x the stored frames); 0 = what the frame source gives (the camera's resolution); 1 = the stored pixels"})
 
@@ -100,6 +101,8 @@ class TDIDDetector(Detector):
             from ..verify import Verifier, check_kind
 
             check_kind(o.verify, "tdid.verify")
+            if o.verify_refine and o.verify != "hist":
+                raise OptionError(f"tdid.verify_refine needs verify=hist, got verify={o.verify}")
             self._verifiers = ViewCache(f"{self.name} (verify={o.verify})", lambda views: Verifier(o.verify, views))
         #: seconds spent cropping and matching, and the number of crops (verification only)
         self.verify_timings: dict = {}
@@ -149,27 +152,28 @@ class TDIDDetector(Detector):
             if self._cache is not None:
                 self._cache.put(scene, pose, target.instance_id, boxes, scores, shape)
         if self._verifiers is not None:
-            boxes, scores = self._verify(scene, int(pose), target, boxes, scores)
+            boxes, scores = self._verify(scene, int(pose), target, boxes, scores, (shape[1], shape[0]))
         sx, sy = scene.camera.width / shape[1], scene.camera.height / shape[0]
         return [Detection((float(b[0] * sx), float(b[1] * sy), float(b[2] * sx), float(b[3] * sy)), float(s),
                           target.instance_id) for b, s in zip(boxes, scores)]
 
-    def _verify(self, scene, pose, target, boxes, scores):
+    def _verify(self, scene, pose, target, boxes, scores, image_size):
         """The proposals re-scored on high-resolution crops (verify.py), best first."""
         import numpy as np
 
         from avskit.scene.model import max_crop_scale
 
-        from ..verify import verify
+        from ..verify import nms, verify
 
         o = self.options
         # 0: as fine as the source gives (a source without crop() fails in frame_crop, clearly)
         scale = o.verify_scale if o.verify_scale > 0 else (max_crop_scale(scene.frames) or 1.0)
-        new = verify(scene.frames, pose, boxes, scores, self._verifiers.get(scene, target),
-                     min_score=o.verify_min_score, crop_px=o.verify_px, max_scale=scale,
-                     bias=o.verify_bias, timings=self.verify_timings)
-        order = np.argsort(-new, kind="stable")
-        return np.asarray(boxes)[order], new[order]
+        boxes, new = verify(scene.frames, pose, boxes, scores, self._verifiers.get(scene, target),
+                            min_score=o.verify_min_score, crop_px=o.verify_px, max_scale=scale, bias=o.verify_bias,
+                            refine=o.verify_refine, image_size=image_size, timings=self.verify_timings)
+        # refined boxes of one object can coincide: suppress them as the network's own boxes are
+        order = nms(boxes, new, o.nms_iou) if o.verify_refine else np.argsort(-new, kind="stable")
+        return boxes[order], new[order]
 
 
 def _core():
