@@ -30,14 +30,24 @@ def records(out: Path) -> dict[tuple, dict]:
 
 
 def variant_flags(text: str) -> list[str]:
-    flags: list[str] = []
+    """``--methods`` and ``-o`` flags of a variant: pomp-da-pd, or the component mix with the
+    named slots replaced and the preset's options of the other slots spelled out."""
+    from avskit.run.methods import PRESETS
+
+    preset = PRESETS["pomp-da-pd"]
+    slots: dict[str, str] = {}
+    opts: list[str] = []
     for item in filter(None, (t.strip() for t in text.split(","))):
         key, _, value = item.partition("=")
         if key in SLOTS:
-            flags += [f"--{key}", value]
+            slots[key] = value
         else:
-            flags += ["-o", f"{key}={value}"]
-    return flags
+            opts += ["-o", f"{key}={value}"]
+    if not slots:
+        return ["--methods", "pomp-da-pd", *opts]
+    spec = preset.with_overrides(**slots)
+    kept = [x for slot, o in spec.preset_options().items() for k, v in o.items() for x in ("-o", f"{slot}.{k}={v}")]
+    return ["--methods", "+".join(getattr(spec, s) for s in SLOTS), *kept, *opts]
 
 
 def summary(recs: list[dict]) -> dict:
@@ -72,8 +82,8 @@ def main(argv=None) -> int:
     for spec in args.variant or ["default:"]:
         name, _, opts = spec.partition(":")
         out = args.out / f"da-{name}"
-        run(CLI + ["-q", "eval", "--methods", "pomp-da-pd", *variant_flags(opts), "--out", str(out),
-                   "--overwrite", *common])
+        if not (out / "summary.md").exists():  # a finished variant is kept (delete it to rerun)
+            run(CLI + ["-q", "eval", *variant_flags(opts), "--out", str(out), "--overwrite", *common])
         rows[f"da:{name}"] = {k[1:]: r for k, r in records(out).items()}
     result = {"scenes": args.scenes, "detector": args.detector, "detector_options": dopts,
               "variants": args.variant, "methods": {}}
