@@ -118,7 +118,8 @@ def test_tdid_verify_option(tmp_path):
     plain = get_registry().create("detector", "tdid", opts)
     plain.reset(s, t, np.random.default_rng(0))
     raw = plain.detect(s, 0, t)
-    det = get_registry().create("detector", "tdid", dict(opts, verify="hist", verify_min_score="0"))
+    det = get_registry().create("detector", "tdid", dict(opts, verify="hist", verify_min_score="0",
+                                                          verify_refine="false"))
     det.reset(s, t, np.random.default_rng(0))
     with pytest.raises(SceneError, match="has no crop"):  # tiny_scene's in-memory frames have no crop()
         det.detect(s, 0, t)
@@ -128,6 +129,12 @@ def test_tdid_verify_option(tmp_path):
     assert len(got) == len(raw) and [g.score for g in got] == sorted((g.score for g in got), reverse=True)
     assert sorted(g.box for g in got) == sorted(r.box for r in raw)  # the same boxes, re-scored
     assert det.default_calibration() is None  # the shipped calibration is not for a verified tdid
+    refined = get_registry().create("detector", "tdid", dict(opts, verify="hist", verify_min_score="0"))
+    refined.reset(s, t, np.random.default_rng(0))
+    got = refined.detect(s, 0, t)
+    assert 0 < len(got) <= len(raw)  # refined boxes that coincide are suppressed
+    for g in got:
+        assert 0 <= g.box[0] <= g.box[2] <= s.camera.width and 0 <= g.box[1] <= g.box[3] <= s.camera.height
 
 
 def test_refine_moves_a_misplaced_box_onto_the_target():

@@ -73,9 +73,9 @@ class TDIDDetector(Detector):
         feature_frames: int = field(default=3072, metadata={"min": 0, "max": 1048576, "help": "frames whose backbone features are kept in memory per process, shared by every tdid detector of the process with the same checkpoint (they do not depend on the target or the method; about 0.6 MB a frame with the small network on 320x180 frames, so up to 1.8 GB: more than the largest benchmark scene's ~2,900 frames, and an evaluation gives each worker whole scenes, so each frame's backbone runs once per worker); 0 = off"})
         factored_head: bool = field(default=True, metadata={"help": "compute the detection head as a per-frame part plus a per-target part (the same network up to float rounding, half the work per frame and target; model.py); false = the network's forward pass as trained"})
         verify: str = field(default="none", metadata={"help": "re-score each proposal scoring >= verify_min_score on a high-resolution crop of its box against the target's views (avskit_detectors/verify.py): none | hist (colour histogram) | orb (ORB keypoints + RANSAC); needs a frame source with crop() (docs/scenes.md)"})
-        verify_min_score: float = field(default=0.3, metadata={"min": 0, "max": 1, "help": "proposals scoring at least this are verified (the others keep their score)"})
-        verify_bias: float = field(default=0.0, metadata={"min": -20, "max": 20, "help": "added to the verifier's logit: > 0 keeps more proposals (recall), < 0 fewer (precision)"})
-        verify_refine: bool = field(default=False, metadata={"help": "with verify=hist: before matching, move each verified box onto the target-coloured blob found in a crop of twice its size (verify.py: Verifier.refine)"})
+        verify_min_score: float = field(default=0.05, metadata={"min": 0, "max": 1, "help": "proposals scoring at least this are verified (the others keep their score); 0.05 = all of them (min_score)"})
+        verify_bias: float = field(default=3.0, metadata={"min": -20, "max": 20, "help": "added to the verifier's logit (verify.py COEFFICIENTS): > 0 keeps more proposals (recall), < 0 fewer (precision); 3 = the best F1 on the tuning scenes (weights/README.md)"})
+        verify_refine: bool = field(default=True, metadata={"help": "verify=hist only (no effect with orb): before matching, move each verified box onto the target-coloured blob found in a crop of twice its size (verify.py: Verifier.refine)"})
         verify_px: int = field(default=96, metadata={"min": 8, "max": 1024, "help": "crops are taken at the scale that makes the box's longer side about this many pixels"})
         verify_scale: float = field(default=0.0, metadata={"min": 0, "max": 64, "help": "largest crop scale (x the stored frames); 0 = what the frame source gives (the camera's resolution); 1 = the stored pixels"})
 
@@ -101,8 +101,6 @@ class TDIDDetector(Detector):
             from ..verify import Verifier, check_kind
 
             check_kind(o.verify, "tdid.verify")
-            if o.verify_refine and o.verify != "hist":
-                raise OptionError(f"tdid.verify_refine needs verify=hist, got verify={o.verify}")
             self._verifiers = ViewCache(f"{self.name} (verify={o.verify})", lambda views: Verifier(o.verify, views))
         #: seconds spent cropping and matching, and the number of crops (verification only)
         self.verify_timings: dict = {}
@@ -168,11 +166,12 @@ class TDIDDetector(Detector):
         o = self.options
         # 0: as fine as the source gives (a source without crop() fails in frame_crop, clearly)
         scale = o.verify_scale if o.verify_scale > 0 else (max_crop_scale(scene.frames) or 1.0)
+        refine = o.verify_refine and o.verify == "hist"
         boxes, new = verify(scene.frames, pose, boxes, scores, self._verifiers.get(scene, target),
                             min_score=o.verify_min_score, crop_px=o.verify_px, max_scale=scale, bias=o.verify_bias,
-                            refine=o.verify_refine, image_size=image_size, timings=self.verify_timings)
+                            refine=refine, image_size=image_size, timings=self.verify_timings)
         # refined boxes of one object can coincide: suppress them as the network's own boxes are
-        order = nms(boxes, new, o.nms_iou) if o.verify_refine else np.argsort(-new, kind="stable")
+        order = nms(boxes, new, o.nms_iou) if refine else np.argsort(-new, kind="stable")
         return boxes[order], new[order]
 
 
