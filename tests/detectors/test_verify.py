@@ -155,3 +155,19 @@ def test_nms_drops_boxes_that_refinement_made_coincide():
 
     b = np.array([[0, 0, 9, 9], [0, 0, 9, 9], [20, 20, 29, 29], [1, 0, 10, 9]], float)
     assert list(nms(b, np.array([0.5, 0.9, 0.7, 0.8]), 0.3)) == [1, 2]
+
+
+def test_default_calibration_of_a_verified_tdid(tmp_path, monkeypatch):
+    pytest.importorskip("torch")
+    import avskit_detectors.tdid as tdid
+
+    ship = tmp_path / "tdid_small_verify.calibration.json"
+    monkeypatch.setattr(tdid, "VERIFY_CALIBRATION", ship)
+    make = lambda **kw: tdid.TDIDDetector(tdid.TDIDDetector.Options(cache=False, **kw))  # noqa: E731
+    assert make(verify="hist").default_calibration() is None  # not shipped (yet)
+    ship.write_text("{}")
+    assert make(verify="hist").default_calibration() == str(ship)
+    assert make(verify="hist", verify_bias=1.0).default_calibration() is None  # another setting
+    assert make(verify="orb").default_calibration() is None
+    assert make().default_calibration() == (str(tdid.DEFAULT_CALIBRATION) if tdid.DEFAULT_CALIBRATION.exists()
+                                            else None)

@@ -22,6 +22,10 @@ WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 #: the shipped checkpoint and its calibration (held-out synthetic scenes)
 DEFAULT_CHECKPOINT = WEIGHTS_DIR / "tdid_small.pt"
 DEFAULT_CALIBRATION = WEIGHTS_DIR / "tdid_small.calibration.json"
+#: the shipped checkpoint's calibration with ``verify=hist`` and the default verify_* options (if shipped)
+VERIFY_CALIBRATION = WEIGHTS_DIR / "tdid_small_verify.calibration.json"
+#: the options of the verification stage (verify.py)
+VERIFY_FIELDS = ("verify", "verify_min_score", "verify_bias", "verify_refine", "verify_px", "verify_scale")
 
 INSTALL_HINT = install_command("tdid")
 
@@ -125,13 +129,21 @@ class TDIDDetector(Detector):
 
     def default_calibration(self):
         """The shipped checkpoint's calibration (held-out, non-benchmark scenes), for the
-        shipped checkpoint with the default post-processing; None for other weights."""
+        shipped checkpoint with the default post-processing (and, with ``verify=hist``, the
+        default verification, when :data:`VERIFY_CALIBRATION` is shipped); None otherwise."""
         o = self.options
         default = type(o)()
-        if (not o.checkpoint and o.verify == "none" and (o.min_score, o.nms_iou, o.max_detections)
-                == (default.min_score, default.nms_iou, default.max_detections) and DEFAULT_CALIBRATION.exists()):
-            return str(DEFAULT_CALIBRATION)
-        return None
+        if o.checkpoint or (o.min_score, o.nms_iou, o.max_detections) != (default.min_score, default.nms_iou,
+                                                                         default.max_detections):
+            return None
+        verify = [getattr(o, f) for f in VERIFY_FIELDS]
+        if o.verify == "none":
+            path = DEFAULT_CALIBRATION
+        elif o.verify == "hist" and verify[1:] == [getattr(default, f) for f in VERIFY_FIELDS[1:]]:
+            path = VERIFY_CALIBRATION
+        else:
+            return None
+        return str(path) if path.exists() else None
 
     def reset(self, scene, target, rng) -> None:
         self.net.views.get(scene, target)
