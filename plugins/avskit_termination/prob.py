@@ -50,7 +50,9 @@ background (fires with b), with prior P(look-alike) = π; the target's place fir
 r(d). Views are independent given the types, so the posterior is exact and O(k) per
 step: P(j | h) ∝ T_j / A_j, T_j = Π r^F (1 − r)^N over the views of j and
 A_j = π Π q^F (1 − q)^N + (1 − π) Π b^F (1 − b)^N (F / N: the views of j that fired /
-did not). The per-place fire rate u = f · n̄ / |F̄| away from the target (f the
+did not); a view that fired also weighs each j by where in the neighbourhood the detection
+landed, max(exp(−|x_m − x_j|²/2σ²), 0.05), so that the exit names the place the
+detections land on rather than any neighbour within 0.5 m. The per-place fire rate u = f · n̄ / |F̄| away from the target (f the
 false-positive rate per frame, n̄ the mean number of places within 0.5 m, |F̄| the mean
 number of places in view) fixes π q + (1 − π) b = u, with b = ``background`` × u. What was measured and chosen is in ``docs/reproduction.md``.
 
@@ -102,6 +104,9 @@ from avskit.interfaces import Exit, Observation, TerminationRule
 
 MODELS = ("derived", "paper", "floor")
 REPEATS = ("sticky", "sticky-both", "independent", "lookalike")
+#: ``repeats=lookalike``: the floor of the landing kernel (a detection of the target lands on
+#: a neighbour at least this fraction as often as on its own place)
+KERNEL_FLOOR = 0.05
 
 
 class ProbTermination(TerminationRule):
@@ -206,11 +211,20 @@ class ProbTermination(TerminationRule):
         r = np.clip(self.recall_in_view(obs), 1e-6, 1 - 1e-6)
         miss = fov & ~fired
         self.log_t[fired] += np.log(r[fired])
+        if obs.detected:  # where in the fired neighbourhood the target's detection landed
+            self.log_t[fired] += self._landing_log_kernel(int(obs.detections[0].location))[fired]
         self.log_t[miss] += np.log1p(-r[miss])
         self.log_la[fired] += np.log(self.q)
         self.log_la[miss] += np.log1p(-self.q)
         self.log_bg[fired] += np.log(self.b)
         self.log_bg[miss] += np.log1p(-self.b)
+
+    def _landing_log_kernel(self, m: int) -> np.ndarray:
+        """log max(exp(−|x_m − x_j|² / 2σ²), KERNEL_FLOOR) for every j: how much less likely a
+        detection of a target at j lands on m than one at m itself (the Gaussian of the
+        calibrated σ, floored so that one detection on a neighbour cannot rule j out)."""
+        sigma = max(float(self.sigma), 1e-6)
+        return np.maximum(-0.5 * self._d2[m] / sigma ** 2, np.log(KERNEL_FLOOR))
 
     def _update_lookalike(self) -> None:
         """The exact posterior of the look-alike model after the views so far."""

@@ -1,5 +1,6 @@
 """PD's look-alike model (``repeats=lookalike``, docs/design.md §7): the posterior is the
-exact one of the per-place latent type model, computed by hand here."""
+exact one of the per-place latent type model, computed by hand here, and the exit names
+the place the detections land on, not a neighbour."""
 from __future__ import annotations
 
 import json
@@ -49,6 +50,9 @@ def by_hand(pd, scene, views) -> np.ndarray:
         for j in np.flatnonzero(fov):
             f = fired[j]
             log_t[j] += np.log(r[j] if f else 1 - r[j])
+            if f:  # where in the neighbourhood the detection landed: the floored Gaussian
+                d2 = float(np.sum((scene.locations[loc] - scene.locations[j]) ** 2))
+                log_t[j] += np.log(max(np.exp(-0.5 * d2 / pd.sigma ** 2), 0.05))
             la[j] += np.log(q if f else 1 - q)
             bg[j] += np.log(b if f else 1 - b)
     a = np.log(pi * np.exp(la) + (1 - pi) * np.exp(bg))
@@ -106,3 +110,14 @@ def test_evidence_per_view_is_the_log_likelihood_ratio(tiny_scene, tmp_path):
     odds = pd.R[m] / pd.R[other]
     pd.update(miss(tiny_scene, 0))
     assert pd.R[m] / pd.R[other] == pytest.approx(odds * (1 - r) / (1 - q), rel=1e-6)
+
+
+def test_the_exit_names_the_place_the_detections_land_on(tiny_scene, tmp_path):
+    pd = make_pd(tiny_scene, calib(tmp_path, recall=0.8, fp_rate=0.02, repeat=0.05))
+    pose, m = next((p, int(a)) for p in range(tiny_scene.n) for a in np.flatnonzero(tiny_scene.L[p])
+                   if (pd.repeat_near[a] & tiny_scene.L[p]).sum() > 1)
+    for _ in range(3):
+        pd.update(hit(tiny_scene, pose, m))
+    neighbours = np.flatnonzero(pd.repeat_near[m] & tiny_scene.L[pose])
+    assert int(neighbours[np.argmax(pd.R[neighbours])]) == m
+    assert pd.R[m] > 10 * max(pd.R[n] for n in neighbours if n != m)
