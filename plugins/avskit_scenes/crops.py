@@ -20,8 +20,9 @@ import numpy as np
 
 from avskit.scene.model import crop_window, scaled_size  # noqa: F401  (the geometry the protocol defines)
 
-#: crops kept per frame source (a crop of a 1920×1080 frame around a 60 px box is ~50 kB)
-CROP_CACHE_SIZE = 256
+#: crops kept per frame source (tdid's verification asks for ~190 × 190 px crops, ~110 kB each:
+#: ~14 MB per scene at most)
+CROP_CACHE_SIZE = 128
 
 
 class CropCache:
