@@ -181,9 +181,16 @@ def max_crop_scale(frames) -> float:
 
 
 def frame_crop(frames, pose: int, box, scale: float) -> np.ndarray:
-    """``frames.crop(pose, box, scale)`` (the optional method of :class:`FrameSource`), or a
-    :class:`SceneError` naming the source when it has none."""
+    """``frames.crop(pose, box, scale)`` (the optional method of :class:`FrameSource`). A
+    source without ``crop()`` still gives scale 1, the window of its stored frame; any other
+    scale is a :class:`SceneError` naming the source."""
     crop = getattr(frames, "crop", None)
+    if frames is not None and not callable(crop) and callable(getattr(frames, "bgr", None)) \
+            and abs(float(scale) - 1.0) < 1e-9:
+        img = frames.bgr(pose)
+        size = (img.shape[1], img.shape[0])
+        r0, r1, c0, c1 = crop_window(box, size, size)
+        return img[r0:r1, c0:c1]
     if frames is None or not callable(crop):
         what = "the scene has no frames" if frames is None else f"frame source {type(frames).__name__} has no crop()"
         raise SceneError(f"high-resolution crops are not available: {what} (crop(pose, box, scale), "

@@ -329,7 +329,7 @@ def test_detection_cache_is_bit_identical_and_shared(tmp_path, monkeypatch):
     s = tiny_scene(seed=0, width=160, height=90)
     torch.manual_seed(0)
     p = save_checkpoint(TDID(dict(TINY, image_width=160)), tmp_path / "ck.pt")
-    opts = {"checkpoint": str(p), "min_score": "0"}
+    opts = {"checkpoint": str(p), "min_score": "0", "verify": "none"}  # the network's own cache
     t = s.targets[1]
     plain = get_registry().create("detector", "tdid", dict(opts, cache="false"))
     first = get_registry().create("detector", "tdid", opts)

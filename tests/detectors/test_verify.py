@@ -76,7 +76,7 @@ def test_verify_rescores_only_proposals_above_min_score():
     assert src.calls[0][2] == pytest.approx(1.6)  # 60 px → 96 px
 
 
-def test_orb_pads_the_box_and_a_source_without_crop_says_so():
+def test_orb_pads_the_box_and_a_source_without_crop_gives_its_stored_pixels_only():
     frame = np.zeros((90, 160, 3), np.uint8)
     src = Cropping(frame)
     verify(src, 0, np.array([[20, 10, 59, 29]], float), np.array([0.9]), Verifier("orb", [RED_WHITE]),
@@ -88,9 +88,13 @@ def test_orb_pads_the_box_and_a_source_without_crop_says_so():
         def depth(self, pose): return frame[..., 0]
         def target_views(self, iid): return [RED_WHITE]
 
+    # a source without crop() is verified on its stored pixels: the same as a crop at scale 1
+    args = (0, np.array([[20, 10, 59, 29]], float), np.array([0.9]), Verifier("hist", [RED_WHITE]))
+    plain = verify(Plain(), *args, min_score=0.3, crop_px=96, max_scale=1.0)
+    cropped = verify(Cropping(frame), *args, min_score=0.3, crop_px=96, max_scale=1.0)
+    assert np.array_equal(plain[0], cropped[0]) and np.array_equal(plain[1], cropped[1])
     with pytest.raises(SceneError, match="Plain has no crop"):
-        verify(Plain(), 0, np.array([[20, 10, 59, 29]], float), np.array([0.9]), Verifier("hist", [RED_WHITE]),
-               min_score=0.3, crop_px=96, max_scale=1.0)
+        verify(Plain(), *args, min_score=0.3, crop_px=96, max_scale=2.0)
 
 
 def cv_resize(img, size):
@@ -113,7 +117,7 @@ def test_tdid_verify_option(tmp_path):
     torch.manual_seed(0)
     p = save_checkpoint(TDID({"backbone": "small", "channels": 16, "image_width": 160, "target_size": 16}),
                         tmp_path / "ck.pt")
-    opts = {"checkpoint": str(p), "min_score": "0", "cache": "false"}
+    opts = {"checkpoint": str(p), "min_score": "0", "cache": "false", "verify": "none"}
     t = s.targets[1]
     plain = get_registry().create("detector", "tdid", opts)
     plain.reset(s, t, np.random.default_rng(0))
@@ -121,11 +125,11 @@ def test_tdid_verify_option(tmp_path):
     det = get_registry().create("detector", "tdid", dict(opts, verify="hist", verify_min_score="0",
                                                           verify_refine="false"))
     det.reset(s, t, np.random.default_rng(0))
-    with pytest.raises(SceneError, match="has no crop"):  # tiny_scene's in-memory frames have no crop()
-        det.detect(s, 0, t)
+    stored = det.detect(s, 0, t)  # tiny_scene's in-memory frames have no crop(): the stored pixels
     s.frames.crop = lambda pose, box, scale: Cropping(s.frames.bgr(pose)).crop(pose, box, scale)
     s.frames.max_crop_scale = 1.0
     got = det.detect(s, 0, t)
+    assert [(g.box, g.score) for g in got] == [(g.box, g.score) for g in stored]
     assert len(got) == len(raw) and [g.score for g in got] == sorted((g.score for g in got), reverse=True)
     assert sorted(g.box for g in got) == sorted(r.box for r in raw)  # the same boxes, re-scored
     assert det.default_calibration() is None  # the shipped calibration is not for a verified tdid
@@ -169,5 +173,37 @@ def test_default_calibration_of_a_verified_tdid(tmp_path, monkeypatch):
     assert make(verify="hist").default_calibration() == str(ship)
     assert make(verify="hist", verify_bias=1.0).default_calibration() is None  # another setting
     assert make(verify="orb").default_calibration() is None
-    assert make().default_calibration() == (str(tdid.DEFAULT_CALIBRATION) if tdid.DEFAULT_CALIBRATION.exists()
-                                            else None)
+    assert make().default_calibration() == str(ship)  # verify=hist is the default
+    assert make(verify="none").default_calibration() == (str(tdid.DEFAULT_CALIBRATION)
+                                                         if tdid.DEFAULT_CALIBRATION.exists() else None)
+
+
+def test_verified_detections_are_cached_under_their_own_key(tmp_path, monkeypatch):
+    torch = pytest.importorskip("torch")
+    torch.set_num_threads(1)
+    from avskit.registry import get_registry
+    from avskit_detectors.tdid.core import save_checkpoint
+    from avskit_detectors.tdid.model import TDID
+    from avskit_detectors.testing import tiny_scene
+
+    monkeypatch.setenv("AVSKIT_CACHE", str(tmp_path / "cache"))
+    s = tiny_scene(seed=0, width=160, height=90)
+    torch.manual_seed(0)
+    p = save_checkpoint(TDID({"backbone": "small", "channels": 16, "image_width": 160, "target_size": 16}),
+                        tmp_path / "ck.pt")
+    t = s.targets[1]
+
+    def make(**kw):
+        det = get_registry().create("detector", "tdid", {"checkpoint": str(p), "min_score": "0",
+                                                          "verify_min_score": "0", **kw})
+        det.reset(s, t, np.random.default_rng(0))
+        return det
+
+    first = make().detect(s, 0, t)
+    again = make()
+    calls = []
+    again._verify = lambda *a: calls.append(a)  # a cache hit must not verify again
+    assert [(d.box, d.score) for d in again.detect(s, 0, t)] == [(d.box, d.score) for d in first]
+    assert calls == [] and again._vcache.hits == 1
+    other = make(verify_bias="0")  # another verification setting: another key, verified afresh
+    assert other._vcache.model_key != again._vcache.model_key and other._cache.model_key == again._cache.model_key

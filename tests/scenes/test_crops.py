@@ -102,6 +102,7 @@ def test_a_source_without_crops_says_so():
     assert max_crop_scale(Plain()) == 0.0
     with pytest.raises(SceneError, match="Plain has no crop"):
         frame_crop(Plain(), 0, (0, 0, 1, 1), 2)
+    assert frame_crop(Plain(), 0, (0, 0, 1, 1), 1).shape == (2, 2, 3)  # scale 1: the stored window
     assert frame_crop(frames(), 0, (0, 0, 3, 3), 2).shape == (8, 8, 3)
 
 

@@ -76,7 +76,7 @@ class TDIDDetector(Detector):
         cache: bool = field(default=True, metadata={"help": "keep detections in the on-disk cache shared by all processes (tdid/cache.py); results are bit-identical with and without it"})
         feature_frames: int = field(default=3072, metadata={"min": 0, "max": 1048576, "help": "frames whose backbone features are kept in memory per process, shared by every tdid detector of the process with the same checkpoint (they do not depend on the target or the method; about 0.6 MB a frame with the small network on 320x180 frames, so up to 1.8 GB: more than the largest benchmark scene's ~2,900 frames, and an evaluation gives each worker whole scenes, so each frame's backbone runs once per worker); 0 = off"})
         factored_head: bool = field(default=True, metadata={"help": "compute the detection head as a per-frame part plus a per-target part (the same network up to float rounding, half the work per frame and target; model.py); false = the network's forward pass as trained"})
-        verify: str = field(default="none", metadata={"help": "re-score each proposal scoring >= verify_min_score on a high-resolution crop of its box against the target's views (avskit_detectors/verify.py): none | hist (colour histogram) | orb (ORB keypoints + RANSAC); needs a frame source with crop() (docs/scenes.md)"})
+        verify: str = field(default="hist", metadata={"help": "re-score each proposal scoring >= verify_min_score on a high-resolution crop of its box against the target's views (avskit_detectors/verify.py): hist (colour histogram, the default: held-out F1 0.37 -> 0.76, weights/README.md) | orb (ORB keypoints + RANSAC) | none (the network alone); crops come from the frame source's crop() (docs/scenes.md), else the stored pixels"})
         verify_min_score: float = field(default=0.05, metadata={"min": 0, "max": 1, "help": "proposals scoring at least this are verified (the others keep their score); 0.05 = all of them (min_score)"})
         verify_bias: float = field(default=3.0, metadata={"min": -20, "max": 20, "help": "added to the verifier's logit (verify.py COEFFICIENTS): > 0 keeps more proposals (recall), < 0 fewer (precision); 3 = the best F1 on the tuning scenes (weights/README.md)"})
         verify_refine: bool = field(default=True, metadata={"help": "verify=hist only (no effect with orb): before matching, move each verified box onto the target-coloured blob found in a crop of twice its size (verify.py: Verifier.refine)"})
@@ -109,8 +109,10 @@ class TDIDDetector(Detector):
         #: seconds spent cropping and matching, and the number of crops (verification only)
         self.verify_timings: dict = {}
         self._cache = self._make_cache(torch) if o.cache else None
+        # the verified boxes too, under a key that adds the verification's options and code
+        self._vcache = self._make_cache(torch, verified=True) if o.cache and o.verify != "none" else None
 
-    def _make_cache(self, torch):
+    def _make_cache(self, torch, verified: bool = False):
         import hashlib
 
         from avskit.runtime.paths import cache_root
@@ -124,6 +126,10 @@ class TDIDDetector(Detector):
             weights = file_sha256(Path(o.checkpoint) if o.checkpoint else DEFAULT_CHECKPOINT)
         settings = [CACHE_VERSION, weights, self.model.config, o.min_score, o.nms_iou, o.max_detections,
                     torch.__version__] + (["factored"] if o.factored_head else [])
+        if verified:
+            from .. import verify as verify_module
+
+            settings += [getattr(o, f) for f in VERIFY_FIELDS] + [file_sha256(Path(verify_module.__file__))]
         key = hashlib.sha256(json.dumps(settings, sort_keys=True, default=str).encode()).hexdigest()[:16]
         return DetectionCache(cache_root() / "detections" / "tdid", key)
 
@@ -149,6 +155,21 @@ class TDIDDetector(Detector):
         self.net.views.get(scene, target)
 
     def detect(self, scene, pose, target):
+        hit = self._vcache.get(scene, pose, target.instance_id) if self._vcache is not None else None
+        if hit is not None:
+            boxes, scores, shape = hit
+        else:
+            boxes, scores, shape = self._proposals(scene, pose, target)
+            if self._verifiers is not None:
+                boxes, scores = self._verify(scene, int(pose), target, boxes, scores, (shape[1], shape[0]))
+                if self._vcache is not None:
+                    self._vcache.put(scene, pose, target.instance_id, boxes, scores, shape)
+        sx, sy = scene.camera.width / shape[1], scene.camera.height / shape[0]
+        return [Detection((float(b[0] * sx), float(b[1] * sy), float(b[2] * sx), float(b[3] * sy)), float(s),
+                          target.instance_id) for b, s in zip(boxes, scores)]
+
+    def _proposals(self, scene, pose, target):
+        """The network's boxes, scores and frame shape (from the detection cache when there)."""
         hit = self._cache.get(scene, pose, target.instance_id) if self._cache is not None else None
         if hit is not None:
             boxes, scores, shape = hit
@@ -161,11 +182,7 @@ class TDIDDetector(Detector):
                                                  max_detections=self.options.max_detections)
             if self._cache is not None:
                 self._cache.put(scene, pose, target.instance_id, boxes, scores, shape)
-        if self._verifiers is not None:
-            boxes, scores = self._verify(scene, int(pose), target, boxes, scores, (shape[1], shape[0]))
-        sx, sy = scene.camera.width / shape[1], scene.camera.height / shape[0]
-        return [Detection((float(b[0] * sx), float(b[1] * sy), float(b[2] * sx), float(b[3] * sy)), float(s),
-                          target.instance_id) for b, s in zip(boxes, scores)]
+        return boxes, scores, shape
 
     def _verify(self, scene, pose, target, boxes, scores, image_size):
         """The proposals re-scored on high-resolution crops (verify.py), best first."""
