@@ -125,7 +125,7 @@ def _deadline_exit(j, det, prior_lodds, la0, bg0, t_loc, t_ev, n_t):
 def simulate_detector(succ, acts, nlegal, roll, roll_uniform, seen, rewards, ucb_tab, discount, ucb_c,
                       max_depth, expand_count, track_visits, random_untried, particles, root_pose,
                       visited_bits, rng_state, n_sims, r_tab, log_r, fov_ptr, fov_idx, fov_bits, det, prior_lodds,
-                      la0, bg0, hot_loc, hot_pla, wrong_exit_reward, rollout_first_fire, node_n, node_head,
+                      la0, bg0, hot_loc, hot_pla, wrong_exit_reward, rollout_exit, node_n, node_head,
                       node_cnt, ch_n, ch_q, ch_child, part_val, part_next, meta):
     """Up to ``n_sims`` simulations with calibrated observations (module docstring); the
     arguments before ``r_tab`` and the return value are :func:`.kernel.simulate`'s.
@@ -298,8 +298,8 @@ def simulate_detector(succ, acts, nlegal, roll, roll_uniform, seen, rewards, ucb
                         ex = _fire(n_t - 1, fp_loc, p2, j_in, ex, log_r, det, prior_lodds, la0, bg0, t_ev)
                     elif first_fire_exits and ex == 0:
                         ex = 1 if j_in else 2
-            if ex == 0 and o == 1 and not in_tree and rollout_first_fire:
-                ex = 1 if fired_j else 2  # the rollout's shortcut: its first fire ends it
+            if ex == 0 and not in_tree and rollout_exit > 0 and (fired_j or (o == 1 and rollout_exit == 1)):
+                ex = 1 if fired_j else 2  # the rollout's shortcut: its first fire (or the target's) ends it
             if ex == 0 and depth + 1 >= det[D_DEADLINE]:
                 ex = _deadline_exit(j, det, prior_lodds, la0, bg0, t_loc, t_ev, n_t)
             reward = rewards[rev] if ex == 0 else (rewards[2 + rev] if ex == 1 else wrong_exit_reward)

@@ -38,6 +38,8 @@ if TYPE_CHECKING:
 
 
 OBSERVATIONS = ("perfect", "calibrated")
+#: where a rollout of observation=calibrated ends (the kernel's code: pd 0, first 1, target 2)
+ROLLOUT_EXITS = ("pd", "first", "target")
 
 
 @dataclass(frozen=True)
@@ -60,7 +62,7 @@ class POMCPOptions:
     untried_order: str = field(default="index", metadata={"help": "order in which a node's untried actions are taken: \"index\" (forward first) or \"random\" (uniform among the untried, like the authors' planner)"})
     max_nodes: int = field(default=1 << 16, metadata={"min": 2, "max": 268435456, "help": "preallocated tree capacity in nodes; the arrays double when a search needs more"})
     observation: str = field(default="perfect", metadata={"help": "simulated detector: \"perfect\" (o = 1 iff the target is in view, which ends the simulation: the paper's and the authors' POMCP) or \"calibrated\" (avskit's extension: detections, misses and look-alikes sampled from the calibration the termination rule reads; a simulation ends where the termination would exit; docs/design.md §7)"})
-    rollout_exit: str = field(default="first", metadata={"help": "observation=calibrated: where a rollout (beyond the tree) ends: \"first\" (at its first simulated detection, the found reward if it was the target's: the paper's simulator with misses and false positives) or \"pd\" (where PD would exit, as in the tree)"})
+    rollout_exit: str = field(default="first", metadata={"help": "observation=calibrated: where a rollout (beyond the tree) ends: \"first\" (at its first simulated detection, the found reward if it was the target's, else wrong_exit_reward), \"target\" (at the target's first detection only: the paper's simulator with the calibrated recall) or \"pd\" (where PD would exit, as in the tree)"})
     wrong_exit_reward: float = field(default=0.0, metadata={"help": "observation=calibrated: reward of a simulated exit with the target not in view (the found reward is earned with it in view)"})
     memory_gb: float = field(default=4.0, metadata={"min": 0.001, "help": "budget for the search tree (GB): a setting whose tree could outgrow it (about n_sims x (76 + 8 x 16) bytes) is refused before the run"})
 
@@ -81,8 +83,8 @@ class POMCPOptions:
             raise OptionError(f"pomcp: untried_order must be index or random, got {self.untried_order!r}")
         if self.observation not in OBSERVATIONS:
             raise OptionError(f"pomcp: observation must be perfect or calibrated, got {self.observation!r}")
-        if self.rollout_exit not in ("first", "pd"):
-            raise OptionError(f"pomcp: rollout_exit must be first or pd, got {self.rollout_exit!r}")
+        if self.rollout_exit not in ROLLOUT_EXITS:
+            raise OptionError(f"pomcp: rollout_exit must be one of {', '.join(ROLLOUT_EXITS)}, got {self.rollout_exit!r}")
         if self.max_nodes < 2:
             raise OptionError(f"pomcp: max_nodes must be ≥ 2, got {self.max_nodes}")
         need = self.tree_bytes() / 1e9
@@ -315,7 +317,7 @@ class POMCPPlanner(Planner):
         det, prior, la0, bg0, hot, pla = d.arrays(state)
         o = self.options
         return (d.r_tab, d.log_r, d.fov_ptr, d.fov_idx, d.fov_bits, det, prior, la0, bg0, hot, pla,
-                float(o.wrong_exit_reward), o.rollout_exit == "first")
+                float(o.wrong_exit_reward), ROLLOUT_EXITS.index(o.rollout_exit))
 
     def root_statistics(self) -> tuple[np.ndarray, np.ndarray]:
         """Visit counts and mean Q per action at the root (NaN where untried), for inspection."""

@@ -139,7 +139,7 @@ def test_options_check_the_observation_model():
 
     with pytest.raises(OptionError, match="observation must be perfect or calibrated"):
         POMCPOptions(observation="noisy")
-    with pytest.raises(OptionError, match="rollout_exit must be first or pd"):
+    with pytest.raises(OptionError, match="rollout_exit must be one of pd, first, target"):
         POMCPOptions(rollout_exit="never")
     assert POMCPOptions(observation="calibrated").tree_bytes() > POMCPOptions().tree_bytes()
 
