@@ -8,6 +8,7 @@ box on the map (``localisation``); see docs/design.md §2.
 Imports only :mod:`avskit.errors` and :mod:`avskit.runtime`.
 """
 from avskit.scene.model import (ACTIONS, AVD_CAMERA, EXTRA_ACTIONS, Camera, Cell, FrameSource, GridMap, Scene,
-                                Target)
+                                Target, crop_window, frame_crop, max_crop_scale, scaled_size)
 
-__all__ = ["ACTIONS", "AVD_CAMERA", "EXTRA_ACTIONS", "Camera", "Cell", "FrameSource", "GridMap", "Scene", "Target"]
+__all__ = ["ACTIONS", "AVD_CAMERA", "EXTRA_ACTIONS", "Camera", "Cell", "FrameSource", "GridMap", "Scene", "Target",
+           "crop_window", "frame_crop", "max_crop_scale", "scaled_size"]
