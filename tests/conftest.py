@@ -10,10 +10,18 @@ spelling of ``--full``). CI (``.ci/run``) runs the default subset, then the rest
 """
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
 import pytest
+
+# numba launches its thread pool once, with NUMBA_NUM_THREADS as it is then, and refuses to
+# compile anything later if the variable has changed. Code under test sets it (limit_threads,
+# inside a CliRunner call that removes it again on exit), so pin it for the whole session to
+# what numba would choose anyway: the CPUs this process may run on.
+os.environ.setdefault("NUMBA_NUM_THREADS", str(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                                               else os.cpu_count() or 1))
 
 HERE = str(Path(__file__).resolve().parent)
 if HERE not in sys.path:  # pytest's default import mode does this too; other modes do not
