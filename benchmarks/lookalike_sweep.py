@@ -24,12 +24,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # da_rows, beside this file
 CLI = [sys.executable, "-c", "from avskit.cli import main; main()"]
 SETTINGS = {"sim": {"precision": "0.7", "recall": "0.6"}, "tdid-like": {"precision": "0.5", "recall": "0.45"}}
 METHODS = ("pomp", "pomp-pd", "pomp-be-pd", "pomp-da-pd")
@@ -52,13 +52,10 @@ def successes(out: Path) -> dict[tuple, bool]:
 
 
 def paired(a: dict, b: dict) -> tuple[float, float, int]:
-    """Mean and standard error of b − a over the episodes both have."""
-    keys = sorted(set(a) & set(b))
-    d = [float(b[k]) - float(a[k]) for k in keys]
-    n = len(d)
-    mean = sum(d) / n
-    var = sum((x - mean) ** 2 for x in d) / (n - 1) if n > 1 else 0.0
-    return mean, math.sqrt(var / n), n
+    """Mean and standard error of b − a over the episodes both have (successes as 0/1)."""
+    from da_rows import paired as paired_values
+
+    return paired_values(a, b, float)
 
 
 def one_setting(name: str, base: dict, q: float, args, out: Path) -> dict:
