@@ -223,10 +223,10 @@ class POMCPPlanner(Planner):
         state = self._termination.planning_state() if self._termination is not None else None
         model = state.model if state is not None else detection_model(target, detector)
         scene = self._scene
-        key = (id(scene), model)
-        if self._detsim_key != key:
+        held = self._detsim_key
+        if held is None or held[0] is not scene or held[1] != model:  # the scene object is held: no id reuse
             self.detsim = DetectorSim.for_scene(scene.L, scene.poses[:, :2], scene.locations, model)
-            self._detsim_key = key
+            self._detsim_key = (scene, model)
 
     def setup_detector(self, detsim, state=None) -> None:
         """Use these simulated-detector tables and, at every decision, this
