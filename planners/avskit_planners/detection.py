@@ -58,7 +58,7 @@ class DetectorSim:
 
     def arrays(self, state: DetectorBelief | None) -> tuple:
         """(det, prior log-odds, la0, bg0, hot places, their P(look-alike)) for the kernel
-        (``det``: :func:`.detector_kernel.observe_step`)."""
+        (``det``: the ``D_*`` indices of :mod:`.detector_kernel`)."""
         st = self.static if state is None else state
         la, k = st.lookalike, self.r_tab.shape[0]
         conf = st.confidence

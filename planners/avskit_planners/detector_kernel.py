@@ -31,8 +31,9 @@ places' mass is held at its root value (a view that misses elsewhere would only 
 fired place's odds: the rule exits no earlier than PD). ``exit_lodds = −inf`` exits at the
 first fire (POMP's termination). An exit with j in view earns the found reward, any other
 ``wrong_exit_reward``. The views of a place before its first fire in the simulation are
-not counted (its odds are, if anything, too high there: the rule exits no later than PD on
-that account).
+not counted, which makes its odds too high there: on that account alone the rule may exit
+earlier than PD would. A rollout (beyond the tree) ends at its first fire with
+``rollout_exit`` = first, at the target's with target, and by the rule above with pd.
 
 **Deadline.** PD exits at its most probable place after ``deadline`` real moves; a
 simulation that reaches the same move does too, at the tracked place of highest log-odds
