@@ -80,6 +80,10 @@ Rules (each parameter is a field of :class:`AVDLoadParams`, also an ``-o`` optio
 * **Target views** (for target-driven detectors): ``<scene>/target_views/<name>/*.jpg``
   (the writer's layout), or ``target_views_dir`` (``<dir>/<name>/*.jpg`` or
   ``<dir>/<name>*.jpg``, e.g. a copy of the dataset's own instance pictures).
+* **Full-size images** (for high-resolution crops, when ``jpg_rgb`` holds a smaller
+  copy): ``<scene>/jpg_rgb_full/``, or ``full_rgb_dir`` (``{scene}`` in it is replaced by
+  the scene folder's name: ``-o full_rgb_dir=/data/AVD-full/{scene}/jpg_rgb``). They do
+  not change the map, so they are not part of the cache key.
 """
 from __future__ import annotations
 
@@ -126,6 +130,9 @@ class AVDLoadParams:
     start_lengths: tuple[int, ...] = (5, 10, 15, 20, 25)  #: start rule: path lengths
     start_seed: int = 0  #: start rule: seed (plus the instance id)
     target_views_dir: str = ""  #: folder of target views; "" = <scene>/target_views
+    #: folder of full-size images for high-resolution crops, named as in jpg_rgb ("{scene}" is
+    #: replaced by the scene folder's name); "" = <scene>/jpg_rgb_full when it exists
+    full_rgb_dir: str = ""
     cache: bool = True  #: read/write <scene>/avskit_cache.npz
 
     def __post_init__(self) -> None:
@@ -146,7 +153,8 @@ def load_scene_folder(scene_dir: Path | str, **params) -> Scene:
     """
     p = _loader_params(params)
     f = read_scene_folder(Path(scene_dir), p)
-    pdict = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(p).items() if k != "cache"}
+    pdict = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(p).items()
+             if k not in ("cache", "full_rgb_dir")}  # crops do not change the map
     cached, fused = _map_products(f, p, cache_key(f, pdict))
     mount = float(cached["mount_height"])
     camera = replace(f.camera, mount_height=mount)

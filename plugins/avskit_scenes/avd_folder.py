@@ -87,7 +87,13 @@ def read_scene_folder(scene_dir: Path, p: AVDLoadParams) -> SceneFolder:
         raise DatasetError(f"{meta_path}: expected an object")
 
     rgb0 = need_file(scene_dir / "jpg_rgb" / names[0], scene_dir)
-    frames = AVDFrames(scene_dir, names, camera, image_size_of(rgb0), name_of, p.target_views_dir)
+    full_dir = None
+    if p.full_rgb_dir:
+        full_dir = Path(p.full_rgb_dir.replace("{scene}", scene_dir.name)).expanduser()
+        if not full_dir.is_dir():
+            raise DatasetError(f"scene {scene_dir.name!r}: full_rgb_dir {full_dir} is not a folder")
+    frames = AVDFrames(scene_dir, names, camera, image_size_of(rgb0), name_of, p.target_views_dir,
+                       full_rgb_dir=full_dir)
     gt_boxes, box_note = scene_boxes(scene_dir, names, boxes, frames.image_size, (camera.width, camera.height),
                                      camera_pixels="box_pixels" not in smeta if meta_path.exists() else False)
     spl_path = scene_dir / "AVDB" / "shortest_path_lengths.json"

@@ -351,3 +351,20 @@ def test_cameras_txt_and_stored_size(tmp_path):
     assert np.allclose(scene.frames.to_full_boxes(img), full)
     (sd / "cameras.txt").write_text("1 SIMPLE_RADIAL 1920 1080 1050.0 950.0 530.0 0.01\n")
     assert load_scene_folder(sd, mount_height=MOUNT).camera.fy == 1050.0
+
+
+def test_full_rgb_dir_points_crops_at_full_size_images_elsewhere(tmp_path):
+    sd = make_scene(tmp_path / "data", size=(32, 18))
+    full = tmp_path / "full" / sd.name
+    full.mkdir(parents=True)
+    frames = load_scene_folder(sd, mount_height=MOUNT).frames
+    assert frames.max_crop_scale == 1.0  # no full-size images
+    big = np.random.default_rng(0).integers(0, 255, (1080, 1920, 3), dtype=np.uint8)
+    for n in frames.image_names:
+        cv2.imwrite(str(full / (n[:-4] + ".png")), big)
+        (full / (n[:-4] + ".png")).rename(full / n)  # lossless under the jpg name
+    scene = load_scene_folder(sd, mount_height=MOUNT, full_rgb_dir=str(tmp_path / "full" / "{scene}"))
+    assert scene.frames.max_crop_scale == 60.0
+    assert np.array_equal(scene.frames.crop(0, (3, 2, 4, 3), 60.0), big[120:240, 180:300])
+    with pytest.raises(DatasetError, match=f"scene {sd.name!r}: full_rgb_dir .* is not a folder"):
+        load_scene_folder(sd, mount_height=MOUNT, full_rgb_dir=str(tmp_path / "nowhere"))
