@@ -309,8 +309,9 @@ class DetectorBelief:
     the search ends at the first detection), the per-place log evidence under the two
     types (Σ log q or log(1 − q), Σ log b or log(1 − b) over the views so far), the places
     where detections landed, the exit threshold on posterior mass (None: first
-    detection), and the moves left before a deadline exit at the most probable place (None:
-    no deadline)."""
+    detection), the moves left before a deadline exit at the most probable place (None:
+    no deadline), and whether a view from a pose already observed counts as evidence
+    (``skip_revisits``: PD's ``revisits=skip``, it does not)."""
 
     model: DetectionModel
     lookalike: LookalikeModel
@@ -320,3 +321,4 @@ class DetectorBelief:
     fired: object  # (m,) int array of location indices
     confidence: float | None
     deadline_steps: int | None = None
+    skip_revisits: bool = False

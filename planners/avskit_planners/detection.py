@@ -71,7 +71,7 @@ class DetectorSim:
         deadline = np.inf if st.deadline_steps is None or st.posterior is None else float(st.deadline_steps)
         det = np.array([min(max(st.model.fp_rate, 0.0), 1.0), la.q, la.b, np.log(la.q), np.log1p(-la.q),
                         np.log(la.b), np.log1p(-la.b), np.log(la.pi), np.log1p(-la.pi), exit_lodds,
-                        deadline, float(np.argmax(prior))], np.float64)
+                        deadline, float(np.argmax(prior)), float(st.skip_revisits)], np.float64)
         la0 = np.ascontiguousarray(st.log_la, dtype=np.float64)
         bg0 = np.ascontiguousarray(st.log_bg, dtype=np.float64)
         hot = np.asarray(st.fired, dtype=np.int64)

@@ -35,6 +35,10 @@ not counted, which makes its odds too high there: on that account alone the rule
 earlier than PD would. A rollout (beyond the tree) ends at its first fire with
 ``rollout_exit`` = first, at the target's with target, and by the rule above with pd.
 
+**Revisits.** With PD's ``revisits=skip`` (``D_SKIP``), a view from a pose that was
+observed before, in the real trajectory or earlier in the simulation, is no observation:
+o = 0 and nothing fires or counts, as PD counts each pose once.
+
 **Deadline.** PD exits at its most probable place after ``deadline`` real moves; a
 simulation that reaches the same move does too, at the tracked place of highest log-odds
 or the root's most probable place, whichever is higher: the found reward if that place is
@@ -55,7 +59,7 @@ KIND_BACKGROUND, KIND_LOOKALIKE, KIND_TARGET = 0, 1, 2
 MAX_TRACKED = 8
 _INV32 = 1.0 / 4294967296.0
 #: indices into the ``det`` vector (:meth:`.detection.DetectorSim.arrays`)
-D_F, D_Q, D_B, D_LQ, D_L1Q, D_LB, D_L1B, D_LPI, D_L1PI, D_EXIT, D_DEADLINE, D_ROOT_BEST = range(12)
+D_F, D_Q, D_B, D_LQ, D_L1Q, D_LB, D_L1B, D_LPI, D_L1PI, D_EXIT, D_DEADLINE, D_ROOT_BEST, D_SKIP = range(13)
 
 
 @njit(cache=True, nogil=True)
@@ -138,6 +142,10 @@ def simulate_detector(succ, acts, nlegal, roll, roll_uniform, seen, rewards, ucb
     n_part = particles.shape[0]
     n_act = ch_n.shape[1]
     vis = visited_bits.copy()
+    # PD's revisits=skip: the poses whose view counted (the real trajectory's, then this
+    # simulation's); a view from one of them is no observation (o = 0, nothing fires)
+    skip_seen = det[D_SKIP] > 0
+    looked = visited_bits.copy()
     path_node = np.empty(max_depth + 1, np.int64)
     path_act = np.empty(max_depth + 1, np.int64)
     path_r = np.empty(max_depth + 1, np.float64)
@@ -173,6 +181,9 @@ def simulate_detector(succ, acts, nlegal, roll, roll_uniform, seen, rewards, ucb
         if track_visits:
             for w in range(vis.shape[0]):
                 vis[w] = visited_bits[w]
+        if skip_seen:
+            for w in range(looked.shape[0]):
+                looked[w] = visited_bits[w]
         for t in range(n_t):  # forget the previous simulation's places
             slot_of[t_loc[t]] = -1
             t_bits[t_loc[t] >> 6] = np.uint64(0)
@@ -249,7 +260,13 @@ def simulate_detector(succ, acts, nlegal, roll, roll_uniform, seen, rewards, ucb
             s, z = _splitmix(s)  # high 32 bits: the target's fire; low 32: a false positive's
             fired_j = j_in and _unit32(z >> _S32) < r_tab[j, p2]
             fp_loc = -1
-            if _unit32(z & _LOW32) < f:
+            again = False
+            if skip_seen:  # PD's revisits=skip: a view from a pose seen before is no observation
+                again = (looked[w] & bit) != 0
+                looked[w] |= bit
+            if again:
+                fired_j = False
+            elif _unit32(z & _LOW32) < f:
                 cnt = fov_ptr[p2 + 1] - fov_ptr[p2]
                 if cnt > 0:
                     s, z = _splitmix(s)
@@ -259,7 +276,7 @@ def simulate_detector(succ, acts, nlegal, roll, roll_uniform, seen, rewards, ucb
                         fp_loc = -1
             o = 1 if fired_j or fp_loc >= 0 else 0
             ex = 0
-            if n_t > 0 or o == 1:
+            if not again and (n_t > 0 or o == 1):
                 for ww in range(t_bits.shape[0]):  # the tracked places in view
                     m = t_bits[ww] & fov_bits[p2, ww]
                     while m != 0:

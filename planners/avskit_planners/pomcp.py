@@ -199,6 +199,8 @@ class POMCPPlanner(Planner):
         self.detsim = None  # observation=calibrated: detection.DetectorSim
         self._fixed_state = None
         self._detsim_key: tuple | None = None
+        self._skip_revisits = False  # the last decision's planning state had PD's revisits=skip
+        self._plan_visited = None  # the real trajectory's poses at the last decision
         #: statistics of the last ``plan`` call (simulations run, steps simulated, nodes)
         self.last_stats: dict = {}
 
@@ -287,6 +289,7 @@ class POMCPPlanner(Planner):
         if vis.shape[0] != m.n_poses:
             raise ValueError(f"pomcp: visited must have {m.n_poses} entries, got {vis.shape[0]}")
         vis[pose] = True
+        self._plan_visited = vis
         bits = pack_bits(vis)
         state = np.array([rng.integers(0, 2**63, dtype=np.int64)], dtype=np.uint64)
         steps0 = int(tree.meta[M_STEPS])
@@ -314,6 +317,7 @@ class POMCPPlanner(Planner):
             raise RuntimeError("pomcp: observation=calibrated needs attach() (or setup_detector()) before plan()")
         d = self.detsim
         state = self._termination.planning_state() if self._termination is not None else self._fixed_state
+        self._skip_revisits = state is not None and state.skip_revisits
         det, prior, la0, bg0, hot, pla = d.arrays(state)
         o = self.options
         return (d.r_tab, d.log_r, d.fov_ptr, d.fov_idx, d.fov_bits, det, prior, la0, bg0, hot, pla,
@@ -331,7 +335,9 @@ class POMCPPlanner(Planner):
         """Move the root to the (a, o) child; return the particles stored there, or None.
 
         o = 1 is terminal in simulation, so (a, 1) has no node: the tree is reset and None
-        returned. A missing (a, 0) child also resets the tree.
+        returned. A missing (a, 0) child also resets the tree. With ``observation=calibrated``
+        and PD's ``revisits=skip``, a detection at a pose visited before is o = 0, as the
+        simulations saw it (PD does not count it).
         """
         from .kernel import node_particles
 
@@ -339,6 +345,8 @@ class POMCPPlanner(Planner):
         if tree is None or self._root_pose is None or self._next_pose is None:
             return None
         new_pose = int(self._next_pose[self._root_pose, int(action)])
+        if detected and self._skip_revisits and new_pose >= 0 and self._plan_visited[new_pose]:
+            detected = False
         if tree.n_obs == 2:
             child = int(tree.ch_child[0, int(action) + (self.model.n_actions if detected else 0)])
         else:

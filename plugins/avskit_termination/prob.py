@@ -78,6 +78,14 @@ most probable location, in view or not, leaving the rest of the budget for docki
 benchmark need; it is a choice, checked afterwards on the tuning scenes against 120, 170
 and 185 moves (docs/reproduction.md).
 
+Revisits (``revisits``). Every detector here gives one frame the same detections each time
+(AVD's images are fixed; ``sim`` seeds per episode and pose), so a view from a pose
+already observed is the same observation again, not new evidence. ``count`` (default, the
+paper's per-step product) multiplies it in anyway: a robot that steps back and forth
+between two poses drives R towards whatever those two frames say. ``skip`` counts each
+pose once (the look-alike model's evidence too); the deadline still counts every move.
+Measured in docs/reproduction.md.
+
 ``paper`` is the paper's literal rule as printed: detected → ``d_j = 0`` outside the FOV
 and N(x_j; μ, σ²I) inside; not detected → ``d_j = F1`` inside the FOV and ``1 − F1``
 outside (so for F1 > 0.5 a miss makes the view *more* likely, and with F1 = 1 it rules
@@ -125,6 +133,7 @@ class ProbTermination(TerminationRule):
         background: float = field(default=0.1, metadata={"min": 0, "max": 1, "help": "repeats=lookalike: a background place's fire rate b as a fraction of the mean per-place rate u"})
         scores: bool = field(default=True, metadata={"help": "derived: weigh a detection by its calibrated score likelihood ratio"})
         exit: str = field(default="", metadata={"help": "exit rule: posterior (``confidence``; derived's default) or tau (paper's c/k)"})
+        revisits: str = field(default="count", metadata={"help": "a view from a pose already observed in this episode: count (the paper's per-step product) or skip (no new evidence: a detector gives the same frame the same detections)"})
         deadline: int = field(default=150, metadata={"min": 0, "help": "after this many real moves without an exit, exit at the most probable location (so that the move limit is not spent searching; 0 = never)"})
         c: float = field(default=10.0, metadata={"min": 0, "help": "paper/floor (and exit=tau): threshold constant c of τ = c/k (authors: 10)"})
         sigma: float | None = field(default=None, metadata={"min": 0, "help": "std (m) of the detection Gaussian; derived: default from the calibration"})
@@ -138,6 +147,8 @@ class ProbTermination(TerminationRule):
                 raise OptionError(f"prob: model must be one of {', '.join(MODELS)}, got {self.model!r}")
             if self.repeats not in REPEATS:
                 raise OptionError(f"prob: repeats must be one of {', '.join(REPEATS)}, got {self.repeats!r}")
+            if self.revisits not in ("skip", "count"):
+                raise OptionError(f"prob: revisits must be skip or count, got {self.revisits!r}")
             if self.exit not in ("", "posterior", "tau"):
                 raise OptionError(f"prob: exit must be posterior or tau, got {self.exit!r}")
             if self.exit == "posterior" and self.model != "derived":
@@ -166,6 +177,8 @@ class ProbTermination(TerminationRule):
         self.tau = o.c / self.k
         self.moves = -1  # update() is called once at the start pose, then once per real move
         self.exit_rule = o.exit or ("posterior" if o.model == "derived" else "tau")
+        self.skip_revisits = o.revisits == "skip"
+        self.observed = set()  # poses whose view has been counted
         path = o.calibration or detector_calibration_path(detector)
         calib = load_calibration(path) if path else None
         if o.model == "derived":
@@ -322,6 +335,11 @@ class ProbTermination(TerminationRule):
 
     # -- the step ----------------------------------------------------------------------
     def update(self, obs):
+        if self.skip_revisits:
+            if obs.pose in self.observed:  # the same frame again: nothing new to count
+                self.D = np.full(self.k, 1.0 / self.k)
+                return self._exit(obs)
+            self.observed.add(obs.pose)
         if self.options.model == "derived":
             self._accumulate(obs)
         if self.options.model == "derived" and self.options.repeats == "lookalike":
@@ -382,7 +400,8 @@ class ProbTermination(TerminationRule):
         dl = self.options.deadline
         return DetectorBelief(model=self.dm, lookalike=self.lookalike, posterior=self.R, log_la=self.log_la,
                               log_bg=self.log_bg, fired=np.flatnonzero(self.near_fired), confidence=conf,
-                              deadline_steps=max(1, dl - self.moves) if dl else None)
+                              deadline_steps=max(1, dl - self.moves) if dl else None,
+                              skip_revisits=self.skip_revisits)
 
     def state(self):
         return {"R": self.R, "D": self.D, "tau": self.tau if self.exit_rule == "tau" else self.options.confidence}

@@ -14,11 +14,13 @@ N_DRAWS = 20000
 WRONG = 1e6  # the reward of a wrong exit, so that ch_q counts right and wrong exits apart
 
 
-def one_step(view, j, *, recall=0.7, f=0.0, q=0.3, b=1e-6, pi=0.1, kinds=None, confidence=1.0, posterior=None):
+def one_step(view, j, *, recall=0.7, f=0.0, q=0.3, b=1e-6, pi=0.1, kinds=None, confidence=1.0, posterior=None,
+             seen_before=False, skip_revisits=False):
     """N_DRAWS one-step simulations from pose 0 to pose 1, which sees the locations in
     ``view`` (of 3); the target at ``j``; ``kinds`` {location: "la" | "bg"} are root places
     that fired, of that type. Returns (fraction of o = 1 among the steps that did not
-    exit, fraction of right exits, fraction of wrong exits)."""
+    exit, fraction of right exits, fraction of wrong exits). ``seen_before``: pose 1 is in
+    the real trajectory; ``skip_revisits``: PD's ``revisits=skip``."""
     nxt = np.array([[1, -1, -1, -1], [0, -1, -1, -1]], np.int32)
     L = np.zeros((2, 3), bool)
     L[1, list(view)] = True
@@ -31,9 +33,10 @@ def one_step(view, j, *, recall=0.7, f=0.0, q=0.3, b=1e-6, pi=0.1, kinds=None, c
     log_la = np.array([50.0 if kinds.get(m) == "la" else -50.0 if kinds.get(m) == "bg" else 0.0 for m in range(3)])
     state = DetectorBelief(model=model, lookalike=LookalikeModel(q=q, b=b, pi=pi),
                            posterior=np.full(3, 1 / 3) if posterior is None else posterior, log_la=log_la,
-                           log_bg=np.zeros(3), fired=np.array(sorted(kinds), int), confidence=confidence)
+                           log_bg=np.zeros(3), fired=np.array(sorted(kinds), int), confidence=confidence,
+                           skip_revisits=skip_revisits)
     planner.setup_detector(DetectorSim.for_scene(L, None, None, model), state)
-    planner.plan(np.full(8, j, np.int32), 0, np.zeros(2, bool), np.random.default_rng(7))
+    planner.plan(np.full(8, j, np.int32), 0, np.array([False, seen_before]), np.random.default_rng(7))
     tree = planner.tree
     c0, c1 = (int(tree.node_cnt[c]) if c >= 0 else 0 for c in (tree.ch_child[0, 0], tree.ch_child[0, 4]))
     wrong = int(tree.ch_q[0, 0] // WRONG)
@@ -66,6 +69,14 @@ def test_a_lookalike_in_view_fires_at_its_rate_and_a_background_place_at_b():
 
 def test_target_and_lookalike_together_fire_unless_both_are_silent():
     assert binomial_ok(one_step([0, 1], j=0, recall=0.5, q=0.4, kinds={1: "la"})[0], 1 - 0.5 * 0.6)
+
+
+def test_with_revisits_skip_a_pose_seen_before_is_no_observation():
+    assert binomial_ok(one_step([0, 1], j=0, recall=0.7, seen_before=True)[0], 0.7)  # count: it fires again
+    assert binomial_ok(one_step([0, 1], j=0, recall=0.7, skip_revisits=True)[0], 0.7)  # a new pose: it fires
+    o, right, wrong = one_step([0, 1], j=0, recall=0.7, f=0.3, q=0.9, kinds={1: "la"}, seen_before=True,
+                               skip_revisits=True, confidence=None)
+    assert o == right == wrong == 0.0  # nothing fires, nothing exits
 
 
 def test_first_detection_exit_is_right_iff_the_target_is_in_view():
@@ -121,6 +132,24 @@ def test_the_calibrated_tree_branches_on_both_observations(detected):
     out = planner.observe(a, detected)
     assert out is not None and len(out) > 0
     assert planner.plan(particles, int(nxt[0, a]), np.zeros(12, bool), rng) in (0, 2)
+
+
+def test_with_revisits_skip_a_detection_at_a_pose_seen_before_takes_the_no_observation_branch():
+    nxt, L = corridor_L(6)
+    planner = POMCPPlanner(POMCPOptions(n_sims=512, observation="calibrated"))
+    planner.setup(nxt, L, 0)
+    model = DetectionModel(recall=0.6, fp_rate=0.1, sigma=0.3, source="test")
+    sim = DetectorSim.for_scene(L, None, None, model)
+    state = DetectorBelief(model=model, lookalike=sim.static.lookalike, posterior=np.full(6, 1 / 6),
+                           log_la=np.zeros(6), log_bg=np.zeros(6), fired=np.zeros(0, int), confidence=0.99,
+                           skip_revisits=True)
+    planner.setup_detector(sim, state)
+    visited = np.zeros(12, bool)
+    visited[[p for p in nxt[0] if p >= 0]] = True  # every pose one move away was seen before
+    a = planner.plan(np.array([1, 2, 3] * 50, np.int32), 0, visited, np.random.default_rng(0))
+    assert planner.tree.ch_child[0, a] > 0 and planner.tree.ch_child[0, a + 4] < 0  # only o = 0 simulated
+    out = planner.observe(a, True)  # the real detector fires again there; PD does not count it
+    assert out is not None and len(out) > 0
 
 
 def test_the_planner_walks_to_where_the_posterior_is():

@@ -332,3 +332,29 @@ def test_prob_termination_exposes_its_posterior_only_when_calibrated(tiny_scene)
         if expected:
             assert post.shape == (tiny_scene.k,) and abs(post.sum() - 1) < 1e-9
     assert get_registry().create("termination", "detection").posterior() is None
+
+
+def test_revisits_skip_counts_a_pose_once_and_count_every_time(tiny_scene, tmp_path):
+    cal = calib_file(tmp_path, recall=0.5, fp_rate=0.2, sigma=0.2, repeat=0.4)
+    m = int(np.flatnonzero(tiny_scene.L[0])[0])
+    other = next(p for p in range(1, tiny_scene.n) if tiny_scene.L[p].any() and
+                 not np.array_equal(tiny_scene.L[p], tiny_scene.L[0]))
+    skip = make_pd(tiny_scene, calibration=cal, revisits="skip", confidence=1.0, deadline=3)
+    count = make_pd(tiny_scene, calibration=cal, confidence=1.0, deadline=3)  # the default
+    for pd in (skip, count):
+        pd.update(det_at(tiny_scene, 0, m))
+    assert np.allclose(skip.R, count.R)
+    after_first = skip.R.copy()
+    for pd in (skip, count):
+        assert pd.update(det_at(tiny_scene, 0, m)) is None  # the same frame again
+    assert np.array_equal(skip.R, after_first)  # nothing new counted
+    assert count.R[m] != pytest.approx(after_first[m])  # the paper's product counts it again
+    skip.update(no_det(tiny_scene, other))  # a new pose is evidence
+    assert not np.allclose(skip.R, after_first)
+    assert skip.update(no_det(tiny_scene, other)).reason == "deadline"  # move 3: revisits use up time too
+
+
+def test_revisits_rejects_unknown_values(tiny_scene):
+    from avskit.errors import OptionError
+    with pytest.raises(OptionError, match="revisits"):
+        make_pd(tiny_scene, revisits="sometimes")
