@@ -172,10 +172,24 @@ def test_default_calibration_of_a_verified_tdid(tmp_path, monkeypatch):
     ship.write_text("{}")
     assert make(verify="hist").default_calibration() == str(ship)
     assert make(verify="hist", verify_bias=1.0).default_calibration() is None  # another setting
+    assert make(verify="hist", verify_scale=0.0).default_calibration() is None  # the camera's resolution
     assert make(verify="orb").default_calibration() is None
     assert make().default_calibration() == str(ship)  # verify=hist is the default
     assert make(verify="none").default_calibration() == (str(tdid.DEFAULT_CALIBRATION)
                                                          if tdid.DEFAULT_CALIBRATION.exists() else None)
+
+
+def test_the_shipped_verified_calibration_was_measured_with_the_default_options():
+    import json
+
+    import avskit_detectors.tdid as tdid
+
+    if not tdid.VERIFY_CALIBRATION.exists():
+        pytest.skip("no verified calibration shipped")
+    measured = json.loads(tdid.VERIFY_CALIBRATION.read_text())["detector_options"]
+    defaults = tdid.TDIDDetector.Options()
+    for name in tdid.VERIFY_FIELDS + ("min_score", "nms_iou", "max_detections", "checkpoint"):
+        assert measured[name] == getattr(defaults, name), name
 
 
 def test_verified_detections_are_cached_under_their_own_key(tmp_path, monkeypatch):

@@ -81,7 +81,7 @@ class TDIDDetector(Detector):
         verify_bias: float = field(default=3.0, metadata={"min": -20, "max": 20, "help": "added to the verifier's logit (verify.py COEFFICIENTS): > 0 keeps more proposals (recall), < 0 fewer (precision); 3 = the best F1 on the tuning scenes (weights/README.md)"})
         verify_refine: bool = field(default=True, metadata={"help": "verify=hist only (no effect with orb): before matching, move each verified box onto the target-coloured blob found in a crop of twice its size (verify.py: Verifier.refine)"})
         verify_px: int = field(default=96, metadata={"min": 8, "max": 1024, "help": "crops are taken at the scale that makes the box's longer side about this many pixels"})
-        verify_scale: float = field(default=0.0, metadata={"min": 0, "max": 64, "help": "largest crop scale (x the stored frames); 0 = what the frame source gives (the camera's resolution); 1 = the stored pixels"})
+        verify_scale: float = field(default=1.0, metadata={"min": 0, "max": 64, "help": "largest crop scale (x the stored frames); 1 = the stored pixels (default: as good on the tuning scenes as the camera's resolution, and 5-10 x cheaper); 0 = what the frame source gives (the camera's resolution)"})
 
     def __init__(self, options=None) -> None:
         super().__init__(options)
