@@ -113,17 +113,24 @@ def corridor_L(m: int):
     return nxt, L
 
 
-@pytest.mark.parametrize("detected", [False, True])
-def test_the_calibrated_tree_branches_on_both_observations(detected):
+def corridor_planner(skip_revisits=False):
+    """A 6-cell corridor planner whose PD exits at 0.99 (a detection is evidence, not the
+    end of the search), uniform posterior; the corridor's next-pose table."""
     nxt, L = corridor_L(6)
     planner = POMCPPlanner(POMCPOptions(n_sims=512, observation="calibrated"))
     planner.setup(nxt, L, 0)
     model = DetectionModel(recall=0.6, fp_rate=0.1, sigma=0.3, source="test")
     sim = DetectorSim.for_scene(L, None, None, model)
-    # PD's exit at 0.99: a detection is evidence, not the end of the search
     state = DetectorBelief(model=model, lookalike=sim.static.lookalike, posterior=np.full(6, 1 / 6),
-                           log_la=np.zeros(6), log_bg=np.zeros(6), fired=np.zeros(0, int), confidence=0.99)
+                           log_la=np.zeros(6), log_bg=np.zeros(6), fired=np.zeros(0, int), confidence=0.99,
+                           skip_revisits=skip_revisits)
     planner.setup_detector(sim, state)
+    return planner, nxt
+
+
+@pytest.mark.parametrize("detected", [False, True])
+def test_the_calibrated_tree_branches_on_both_observations(detected):
+    planner, nxt = corridor_planner()
     rng = np.random.default_rng(0)
     particles = np.array([3, 4, 5] * 50, np.int32)
     a = planner.plan(particles, 0, np.zeros(12, bool), rng)
@@ -135,15 +142,7 @@ def test_the_calibrated_tree_branches_on_both_observations(detected):
 
 
 def test_with_revisits_skip_a_detection_at_a_pose_seen_before_takes_the_no_observation_branch():
-    nxt, L = corridor_L(6)
-    planner = POMCPPlanner(POMCPOptions(n_sims=512, observation="calibrated"))
-    planner.setup(nxt, L, 0)
-    model = DetectionModel(recall=0.6, fp_rate=0.1, sigma=0.3, source="test")
-    sim = DetectorSim.for_scene(L, None, None, model)
-    state = DetectorBelief(model=model, lookalike=sim.static.lookalike, posterior=np.full(6, 1 / 6),
-                           log_la=np.zeros(6), log_bg=np.zeros(6), fired=np.zeros(0, int), confidence=0.99,
-                           skip_revisits=True)
-    planner.setup_detector(sim, state)
+    planner, nxt = corridor_planner(skip_revisits=True)
     visited = np.zeros(12, bool)
     visited[[p for p in nxt[0] if p >= 0]] = True  # every pose one move away was seen before
     a = planner.plan(np.array([1, 2, 3] * 50, np.int32), 0, visited, np.random.default_rng(0))
