@@ -16,8 +16,8 @@ Each starts from a fresh ``$AVSKIT_CACHE`` holding only the network's proposals 
 scenes, copied from ``--warm-from`` (default: the user cache), so that neither run pays
 for the network on the frames an earlier run saw, and the verification cache is empty:
 run 2 pays for every crop and match it needs. Frames no earlier run saw cost the network
-in both runs. Prints both wall times and their ratio (issue 20 asks ≤ 1.5 for the six
-methods against the five; issue 23 the same for the verified five).
+in both runs. Prints both wall times and their ratio (the goal: at most 1.5 for the six
+verified methods against the five of the network alone).
 """
 from __future__ import annotations
 

@@ -82,7 +82,7 @@ Rules (each parameter is a field of :class:`AVDLoadParams`, also an ``-o`` optio
   ``<dir>/<name>*.jpg``, e.g. a copy of the dataset's own instance pictures).
 * **Full-size images** (for high-resolution crops, when ``jpg_rgb`` holds a smaller
   copy): ``<scene>/jpg_rgb_full/``, or ``full_rgb_dir`` (``{scene}`` in it is replaced by
-  the scene folder's name: ``-o full_rgb_dir=/data/AVD-full/{scene}/jpg_rgb``). They do
+  the scene folder's name: ``full_rgb_dir="/data/AVD-full/{scene}/jpg_rgb"``). They do
   not change the map, so they are not part of the cache key.
 """
 from __future__ import annotations
