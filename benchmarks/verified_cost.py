@@ -4,6 +4,7 @@
     python benchmarks/verified_cost.py --scenes syn_easy_1 --max-episodes 4
     python benchmarks/verified_cost.py --warm-from /path/to/cache   # another cache's proposals
     python benchmarks/verified_cost.py --out results/verified-cost   # keep both runs' results
+    python benchmarks/verified_cost.py --verified-opt verify_scale=0  # crops at the camera's resolution
 
 Two evaluations, one after the other, from the same starting cache:
 
@@ -52,6 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--warm-from", type=Path, default=None, help="cache whose tdid proposals both runs start from")
     ap.add_argument("--out", type=Path, default=None, help="keep the two runs' results here (network-alone/, verified/)")
+    ap.add_argument("--verified-opt", action="append", default=[], metavar="KEY=VALUE",
+                    help="a tdid option for the verified run (repeatable)")
     args = ap.parse_args(argv)
 
     from avskit.runtime.paths import cache_root
@@ -88,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
 
         print(f"scenes {len(names)}, workers {args.workers or os.cpu_count()}, proposals from {src}")
         alone = run("network alone", FIVE, {"verify": "none"})
-        verified = run("verified", FIVE + ",pomp-da-pd", {})
+        verified = run("verified", FIVE + ",pomp-da-pd", dict(kv.split("=", 1) for kv in args.verified_opt))
         print(f"verified six methods / network-alone five: {verified / alone:.2f} ×")
         return 0
     finally:
