@@ -14,7 +14,7 @@ without a map point is counted as if depth put it in view (its location is not k
 
 Frames are put in **strata** per (scene, target): (target location in view, distance bin of
 :data:`avskit.detection.calibrate.DISTANCE_BINS` when in view, the frame has a ground-truth
-box of the target, the frame has a candidate location in view ≥ 1 m from the target, a
+box of the target, the frame has a candidate location in view other than the target's: a
 place where a false positive can be an observation). Every stratum has its own recall r
 (true rows per frame) and false detection rate (f out of view, the wrong-detection rate in
 view).
@@ -30,7 +30,8 @@ view).
   A confident row with a map point keeps its status: one that was an observation where it
   was recorded is one where it lands (its location kept when in view there, else the
   target's location for a true row, a random candidate location in view ≥ 1 m from the
-  target, with that map point, for a false one), one that was not (localised outside the
+  target, or else any other in view, with that map point, for a false one; the strata make
+  sure there is one), one that was not (localised outside the
   view) is not (its location the nearest one outside the view). A row **without** a map
   point (``tdid`` exports) keeps its box, which the runner localises with the destination
   frame's depth: a false box may land elsewhere, or outside the view and not count, so the
@@ -114,9 +115,10 @@ class SceneRows:
         return True
 
     def stratum(self, pose: int, target) -> tuple[int, int, int, int]:
-        """(in view, distance bin or −1, has a ground-truth box, has a place for a false positive)."""
+        """(in view, distance bin or −1, has a ground-truth box, sees a location other than the target's)."""
         has_box = int(len(self.scene.boxes_of(pose, target.instance_id)) > 0)
-        has_place = int(self.places(pose, target).size > 0)
+        view = self.scene.L[pose]
+        has_place = int(view.sum() > int(view[target.location]))
         if not self.scene.L[pose, target.location]:
             return (0, -1, has_box, has_place)
         d = float(np.hypot(*(self.scene.poses[pose, :2] - np.asarray(target.position[:2], float))))
