@@ -92,11 +92,14 @@ class Observation:
 
 @dataclass(frozen=True)
 class Exit:
-    """A termination rule's decision to stop exploring: the believed target location."""
+    """A termination rule's decision to stop exploring: the believed target location, and
+    (a rule that keeps a posterior) its probability mass there (``confidence``, recorded
+    as the episode's ``exit_confidence``)."""
 
     location: int
     point: tuple[float, float]
     reason: str
+    confidence: float | None = None
 
 
 # --------------------------------------------------------------------------- interfaces

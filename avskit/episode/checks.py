@@ -179,4 +179,16 @@ def check_exit(comp: Any, exit_: Any, scene: Scene) -> Exit | None:
             or not 0 <= int(loc) < scene.k):
         raise component_error("termination", comp, f"returned an Exit at location {show_value(loc)}; expected a "
                               f"location index 0..{scene.k - 1}")
+    conf = exit_.confidence
+    if conf is not None and (isinstance(conf, (bool, np.bool_)) or not isinstance(conf, (numbers.Real, np.floating))
+                             or not 0.0 <= float(conf) <= 1.0):
+        raise component_error("termination", comp, f"returned an Exit with confidence {show_value(conf)}; "
+                              "expected None or a probability in [0, 1]")
     return exit_
+
+
+def exit_confidence(exit_: Exit | None) -> float | None:
+    """The record's ``exit_confidence``: the exit's ``confidence`` as a float rounded to 6
+    places (None without an exit or a confidence)."""
+    conf = None if exit_ is None else exit_.confidence
+    return None if conf is None else round(float(conf), 6)

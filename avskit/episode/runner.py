@@ -10,14 +10,15 @@ from __future__ import annotations
 
 import zlib
 from dataclasses import asdict, dataclass
-from typing import Any, Callable
+from typing import Any, Callable, ClassVar
 
 import numpy as np
 
 from avskit.interfaces import (SCORE_THRESHOLD, SLOTS, BeliefStep, BeliefUpdater, Detection, Detector,
                                DockingStrategy, Observation, Planner, TerminationRule)
 from avskit.episode.checks import (DOCKING_OUTCOMES, call, check_detections, check_exit, checked_move,
-                               check_particles, component_error, show_value, termination_posterior)
+                               check_particles, component_error, exit_confidence, show_value,
+                               termination_posterior)
 from avskit.scene import Scene, Target
 
 #: the AVD protocol's move limit (exploration + docking)
@@ -70,6 +71,11 @@ class EpisodeRecord:
     #: mode and the share of the map explored when the episode ended (docs/method.md §3)
     map: str | None = None
     explored_share: float | None = None
+    #: the termination rule's posterior mass at its exit location (:attr:`Exit.confidence`;
+    #: None, and absent from the JSON, for a rule without a posterior or no exit)
+    exit_confidence: float | None = None
+    #: fields absent from the JSON when None: a record without them is the one it always was
+    OPTIONAL: ClassVar[tuple[str, ...]] = ("map", "explored_share", "exit_confidence")
 
     @property
     def path_length(self) -> int:
@@ -77,7 +83,7 @@ class EpisodeRecord:
 
     def to_json(self) -> dict:
         d = asdict(self)
-        for key in ("map", "explored_share"):  # a known-map record is the one it always was
+        for key in self.OPTIONAL:
             if d[key] is None:
                 del d[key]
         d["path_length"] = self.path_length
@@ -234,9 +240,9 @@ def run_episode(scene: Scene, target: Target | int | str, start: int, components
         method=method, seed=int(seed), poses=env.poses, actions=env.actions,
         exploration_length=exploration_length, docking_length=len(env.actions) - exploration_length,
         exit_reason="termination" if exit_ is not None else "step_limit",
-        exit_location=exit_.location if exit_ is not None else -1, docking_outcome=outcome,
-        success=bool(success), error_type=error,
-        shortest_path_length=scene.shortest_path_length(target, start), detections=n_detected)
+        exit_location=exit_.location if exit_ is not None else -1, docking_outcome=outcome, success=bool(success),
+        error_type=error, shortest_path_length=scene.shortest_path_length(target, start), detections=n_detected,
+        exit_confidence=exit_confidence(exit_))
 
 
 def failure_type(scene: Scene, target: Target, success: bool, stopped: bool, stop_pose: int) -> str | None:

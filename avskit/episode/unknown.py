@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from avskit.episode.checks import (DOCKING_OUTCOMES, call, check_detections, check_exit, checked_move,
-                                   check_particles, component_error, show_value, termination_posterior)
+                                   check_particles, component_error, exit_confidence, show_value,
+                                   termination_posterior)
 from avskit.episode.mapping import MapSession, RawObservation, full_map_cells, target_spec
 from avskit.interfaces import BeliefStep, Detection, Exit, Observation
 from avskit.scene import Scene, Target
@@ -184,7 +185,7 @@ def run_episode_unknown(scene: Scene, target: Target, start: int, c, *, seed: in
         exit_location=exit_.location if exit_ is not None else -1, docking_outcome=outcome,
         success=bool(success), error_type=error,
         shortest_path_length=scene.shortest_path_length(target, start), detections=n_detected,
-        map="unknown", explored_share=round(float(min(share, 1.0)), 4))
+        map="unknown", explored_share=round(float(min(share, 1.0)), 4), exit_confidence=exit_confidence(exit_))
 
 
 def _docking_phase(c, env, session: MapSession, exit_, params) -> tuple[int, str]:
@@ -209,7 +210,7 @@ def _docking_phase(c, env, session: MapSession, exit_, params) -> tuple[int, str
         if j < 0:
             break
         before = len(env.actions)
-        outcome = _dock(c, env, Exit(j, exit_.point, exit_.reason))
+        outcome = _dock(c, env, Exit(j, exit_.point, exit_.reason, exit_.confidence))
         if len(env.actions) == before and not _approach(env, exit_.point, params.approach_distance):
             break
     return exit_pose, outcome

@@ -282,16 +282,13 @@ class JsonlWriter:
                 self.fd = -1
 
 
-_FAST_FIELDS: tuple[str, ...] | None = None
-_FAST_OK: bool | None = None
+_FAST_FIELDS, _FAST_OK = None, None  # the record's field names; whether the fast path is exact
 
 
 def _record_dict(record) -> dict:
-    """``record.to_json()`` without ``dataclasses.asdict``'s deep copy (≈10× faster).
-
-    Used only after checking, once per process, that it gives exactly ``to_json()``'s
-    dict for a real record; otherwise ``to_json()`` is used.
-    """
+    """``record.to_json()`` without ``dataclasses.asdict``'s deep copy (≈10× faster), its
+    ``OPTIONAL`` fields left out when None. Used only after checking, once per process,
+    that it gives exactly ``to_json()``'s dict for a real record; otherwise ``to_json()``."""
     global _FAST_FIELDS, _FAST_OK
     if _FAST_OK is False:
         return record.to_json()
@@ -300,6 +297,9 @@ def _record_dict(record) -> dict:
 
         _FAST_FIELDS = tuple(f.name for f in dataclasses.fields(record))
     d = {k: getattr(record, k) for k in _FAST_FIELDS}
+    for k in getattr(record, "OPTIONAL", ()):
+        if d[k] is None:
+            del d[k]
     d["path_length"] = record.path_length
     if _FAST_OK is None:
         ref = record.to_json()
