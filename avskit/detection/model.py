@@ -3,14 +3,16 @@ calibration file, the look-alike model, and what a planner that plans for the de
 reads at a decision. The calibration file itself is :mod:`avskit.formats.calibration`."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
 
 from avskit.errors import DatasetError
 from avskit.formats.calibration import (DEFAULT_LOOKALIKE_RATE, MIN_CLASS_FRAMES, REPEAT_RADIUS, Calibration,
                                         load_calibration, score_ratios)
 
 __all__ = ["DetectionModel", "GENERIC_MODEL", "DEFAULT_LOOKALIKE_RATE", "REPEAT_RADIUS", "class_model",
-           "detection_model", "detector_calibration_path", "LookalikeModel", "DetectorBelief"]
+           "detection_model", "detector_calibration_path", "LookalikeModel", "DetectorBelief", "location_sq_dists"]
 
 
 @dataclass(frozen=True)
@@ -19,9 +21,12 @@ class DetectionModel:
 
     ``recall`` r = P(o = 1, true box | target in view); ``fp_rate`` f = P(o = 1 | target
     not in view) per frame; ``sigma`` the per-axis spread (m) of a true positive's map
-    point; ``recall_by_distance`` pooled (min, max, recall) bins, used as a profile
-    scaled to the class's recall; ``repeat`` ρ = P(a false positive again near the same
-    place | it fired there before and the place is in view), None if never measured.
+    point; ``recall_by_distance`` pooled (min, max, recall) bins, a profile combined with
+    the class's recall in log-odds (:meth:`recall_at`); ``repeat`` ρ = P(a false positive
+    lands again anywhere within :data:`REPEAT_RADIUS` of a place that fired before | that
+    place in view) — a per-neighbourhood probability, not one location's — None if never
+    measured; ``fp_rate_in_view`` w = P(o = 1 with a wrong box | target in view) per frame,
+    None if the calibration does not have it.
     """
 
     recall: float
@@ -33,6 +38,7 @@ class DetectionModel:
     pooled_recall: float | None = None
     #: (min, max, P(score bin | true positive) / P(score bin | false positive)) per bin
     score_ratios: tuple[tuple[float, float, float], ...] = ()
+    fp_rate_in_view: float | None = None
 
     def score_ratio(self, score: float) -> float:
         """P(score | true) / P(score | false) of a detection's score (1 if not calibrated)."""
@@ -42,40 +48,77 @@ class DetectionModel:
         return 1.0
 
     def recall_at(self, distance):
-        """Recall at each distance (m): the class recall times the pooled distance profile."""
+        """Recall at each distance (m): the class recall and the pooled distance profile
+        combined in log-odds, logit r = logit r_class + logit r_bin − logit r_pooled, so
+        that it never reaches 0 or 1 (a miss never rules a place out); clipped to
+        [:data:`MIN_RECALL`, 1 − :data:`MIN_RECALL`]."""
         import numpy as np
 
+        base, bins = self._recalls
         d = np.asarray(distance, dtype=float)
+        out = np.full(d.shape, base)
+        for lo, hi, r in bins:
+            out[(d >= lo) & (d < hi)] = r
+        return out
+
+    @cached_property
+    def _recalls(self) -> tuple[float, tuple[tuple[float, float, float], ...]]:
+        """(the class recall, (min, max, recall) per distance bin), each already combined and
+        clipped (computed once: :meth:`recall_at` runs at every step)."""
+        base = _logit(self.recall)
         if not self.recall_by_distance or not self.pooled_recall:
-            return np.full(d.shape, self.recall)
-        out = np.full(d.shape, self.recall)
-        for lo, hi, r in self.recall_by_distance:
-            sel = (d >= lo) & (d < hi)
-            out[sel] = self.recall * r / self.pooled_recall
-        return np.clip(out, 0.0, 1.0)
+            return _expit(base), ()
+        shift = base - _logit(self.pooled_recall)
+        return _expit(base), tuple((lo, hi, _expit(_logit(r) + shift)) for lo, hi, r in self.recall_by_distance)
 
 
-def class_model(calibration: Calibration, instance_id: int) -> DetectionModel:
-    """The class's detection model (pooled values where the class has too few frames)."""
+#: recall is kept in [MIN_RECALL, 1 − MIN_RECALL]: no observation is certain
+MIN_RECALL = 1e-4
+#: ``class_model``'s choices of per-class values (``prob``'s ``classes`` option)
+CLASS_CHOICES = ("pooled", "class", "shrunk")
+
+
+def _logit(p: float) -> float:
+    p = min(max(float(p), MIN_RECALL), 1.0 - MIN_RECALL)
+    return math.log(p / (1.0 - p))
+
+
+def _expit(x: float) -> float:
+    return min(max(1.0 / (1.0 + math.exp(-x)), MIN_RECALL), 1.0 - MIN_RECALL)
+
+
+def class_model(calibration: Calibration, instance_id: int, *, classes: str = "class",
+                shrink_frames: float = 50.0) -> DetectionModel:
+    """The class's detection model. ``classes``: ``pooled`` (every class gets the pooled r,
+    f and w), ``class`` (the class's own value where it has ≥ ``MIN_CLASS_FRAMES`` frames
+    of that kind, else the pooled one) or ``shrunk`` ((n x_class + n0 x_pooled) / (n + n0),
+    n the class's frames in view for r and w, out of view for f; n0 = ``shrink_frames``)."""
+    if classes not in CLASS_CHOICES:
+        raise ValueError(f"classes must be one of {', '.join(CLASS_CHOICES)}, got {classes!r}")
     if calibration.pooled is None:
         raise DatasetError(f"calibration file {calibration.path} has no search statistics (it was written by an "
                            "older avskit): re-run `avskit detectors calibrate`, or use "
                            "--termination-opt model=paper")
-    pooled, c = calibration.pooled, calibration.classes.get(int(instance_id))
-    recall = pooled["recall"]
-    fp_rate = pooled["fp_rate"]
-    if c is not None:
-        if (c.get("frames_in_view") or 0) >= MIN_CLASS_FRAMES and c.get("recall") is not None:
-            recall = c["recall"]
-        if (c.get("frames_out_of_view") or 0) >= MIN_CLASS_FRAMES and c.get("fp_rate") is not None:
-            fp_rate = c["fp_rate"]
+    pooled, c = calibration.pooled, calibration.classes.get(int(instance_id)) or {}
+
+    def pick(key: str, frames: str):
+        x, xp, n = c.get(key), pooled.get(key), c.get(frames) or 0
+        if classes == "pooled" or x is None:
+            return xp
+        if xp is None or (classes == "class" and n >= MIN_CLASS_FRAMES):
+            return x
+        if classes == "class" or n + shrink_frames <= 0:
+            return xp
+        return (n * x + shrink_frames * xp) / (n + shrink_frames)
+
     bins = tuple((b["min"], float("inf") if b["max"] is None else b["max"], b["recall"])
                  for b in pooled.get("recall_by_distance", ()) if b.get("recall") is not None
                  and b.get("frames", 0) >= MIN_CLASS_FRAMES)
     rep = (pooled.get("fp_repeat") or {}).get("repeat")
-    return DetectionModel(recall=recall, fp_rate=fp_rate, sigma=pooled.get("sigma") or 0.0,
-                          source=calibration.path, recall_by_distance=bins, repeat=rep,
-                          pooled_recall=pooled["recall"], score_ratios=score_ratios(pooled.get("score_bins")))
+    return DetectionModel(recall=pick("recall", "frames_in_view"), fp_rate=pick("fp_rate", "frames_out_of_view"),
+                          sigma=pooled.get("sigma") or 0.0, source=calibration.path, recall_by_distance=bins,
+                          repeat=rep, pooled_recall=pooled["recall"], score_ratios=score_ratios(pooled.get("score_bins")),
+                          fp_rate_in_view=pick("fp_rate_in_view", "frames_in_view"))
 
 
 #: used when the detector has no calibration and none is given (a weak, honest default)
@@ -91,13 +134,13 @@ def detector_calibration_path(detector) -> str | None:
     return str(path) if path else None
 
 
-def detection_model(target, detector, calibration: str | None = None) -> DetectionModel:
+def detection_model(target, detector, calibration: str | None = None, **choices) -> DetectionModel:
     """The target class's model: from ``calibration``, else the detector's own file, else
-    :data:`GENERIC_MODEL`."""
+    :data:`GENERIC_MODEL`; ``choices``: :func:`class_model`'s ``classes`` and ``shrink_frames``."""
     path = calibration or detector_calibration_path(detector)
     if not path:
         return GENERIC_MODEL
-    return class_model(load_calibration(path), target.instance_id)
+    return class_model(load_calibration(path), target.instance_id, **choices)
 
 
 @dataclass(frozen=True)
@@ -148,3 +191,23 @@ class DetectorBelief:
     confidence: float | None
     deadline_steps: int | None = None
     skip_revisits: bool = False
+
+
+_D2_MEMO: dict = {}
+
+
+def location_sq_dists(xy):
+    """(k, k) squared distances between locations, memoised per locations array (PD reads
+    them at every step of an episode)."""
+    key = id(xy)
+    hit = _D2_MEMO.get(key)
+    if hit is not None and hit[0] is xy:
+        return hit[1]
+    import numpy as np
+
+    diff = xy[:, None, :] - xy[None, :, :]
+    d2 = np.einsum("ijk,ijk->ij", diff, diff)
+    if len(_D2_MEMO) > 16:
+        _D2_MEMO.clear()
+    _D2_MEMO[key] = (xy, d2)
+    return d2

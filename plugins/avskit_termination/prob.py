@@ -9,39 +9,47 @@ The likelihood model (``model``)
 ``derived`` (default) comes from what a calibration measures for the target's class
 (:func:`avskit.detection.calibrate.search_stats`, written by ``avskit detectors calibrate``):
 
-* ``r`` — recall: P(o = 1 with a true box | target in view). r may depend on the
-  distance from the pose to the location (``recall_by_distance``: the pooled profile
-  scaled to the class's recall), so ``r_j`` below;
+* ``r`` — recall: P(o = 1 with a true box | target in view). r depends on the distance
+  from the pose to the location (``recall_by_distance``, the pooled profile combined with
+  the class's recall in log-odds: :meth:`~avskit.detection.model.DetectionModel.recall_at`;
+  never 0 or 1, so a miss never rules a place out), so ``r_j`` below;
 * ``f`` — false-positive rate: P(o = 1 | target not in view), per frame;
+* ``w`` — wrong detections with the target in view: P(o = 1 with a false box | target in
+  view), per frame (``fp_rate_in_view``; ``in_view=product`` or a calibration without it:
+  w is taken as (1 − r) f);
 * ``σ`` — spread (m) of a true positive's map point around the target.
+
+Per class (``classes``): the class's own r, f, w where it has enough frames (``class``),
+the pooled ones (``pooled``), or the class's shrunk toward them by ``shrink_frames``
+(``shrunk``; :func:`avskit.detection.model.class_model`).
 
 Let F be the candidate locations in view (row ``L[pose]``), |F| their number, and let a
 false positive land uniformly on F. For the hypothesis "target at j":
 
-* **no detection**: P(o = 0 | j ∈ F) = (1 − r_j)(1 − f) and P(o = 0 | j ∉ F) = 1 − f,
-  so after normalising ``d_j = 1 − r_j`` in view and ``1`` elsewhere: a miss multiplies
-  the in-view mass by exactly 1 − r (for every r, so a miss never makes the view *more*
-  likely);
-* **detection at location m**: P(m | j ∈ F) = r_j K(m, j) + (1 − r_j) f/|F| and
+* **no detection**: P(o = 0 | j ∈ F) = 1 − r_j − w (floored at 1e-6) and P(o = 0 | j ∉ F)
+  = 1 − f, so after normalising ``d_j = (1 − r_j − w)/(1 − f)`` in view and ``1``
+  elsewhere (``product``: exactly 1 − r_j in view);
+* **detection at location m**: the best detection is the target's or a wrong one
+  (disjoint): P(m | j ∈ F) = r_j K(m, j) + w/|F| (``product``: + (1 − r_j) f/|F|) and
   P(m | j ∉ F) = f/|F|, with K(m, ·) the Gaussian kernel exp(−|x_m − x_j|²/2σ²)
   normalised over F (the probability that a true detection of a target at j lands on
-  m). The "floor" of D is the false-positive term f/|F|: it follows from the
-  calibration, and is 0 for a detector without false positives (``gt``), for which one
+  m). The "floor" of D is the false-positive term: it follows from the calibration, and
+  is 0 for a detector without false positives (``gt``: f = w = 0), for which one
   detection settles the location.
 
 Repeated false positives (``repeats``). A learned detector's false positives are not
 independent across views: TDID fires again and again on the same look-alike object. The
-calibration measures ρ = P(a false positive again within 0.5 m of m | one fired at m and
-m is in view) (``fp_repeat.repeat``; an independent detector gives the rate of a random
-place). ``repeats="sticky"`` uses it: at a location where a detection landed before, a
-new detection's false-positive likelihood is ρ instead of f/|F| (the look-alike is
-expected to fire again), so a repeat counts as evidence only by (r_j K + (1 − r_j)ρ)/ρ,
-not by r K/(f/|F|). ``repeats="sticky-both"`` carries the same assumption over to
-misses: if the target is elsewhere, a look-alike that fired before stays silent in a view
-with probability 1 − ρ, so a miss near a place that fired is evidence (1 − r)/(1 − ρ)
-against it rather than 1 − r (the place is not worn down by the views in which a
-look-alike would have been silent too). ``repeats="independent"`` is the plain product
-of per-view likelihoods.
+calibration measures ρ = P(a false positive lands again *anywhere* within REPEAT_RADIUS
+(0.5 m) of m | one fired at m and m is in view) (``fp_repeat.repeat``): a probability per
+neighbourhood, not per location. ``repeats="sticky"`` uses it: at a location m near one
+where a detection landed before, a new detection's false-positive likelihood (per landing
+location, like r K) is ρ spread over the n(m) places within REPEAT_RADIUS of m in view,
+ρ / n(m), and never below f/|F| (w/|F| in view): the look-alike is expected to fire
+again. ``repeats="sticky-both"`` carries the same assumption over to misses: if the
+target is elsewhere, a look-alike that fired before stays silent in a view with
+probability 1 − ρ (a per-neighbourhood event: ρ unspread), so a miss near a place that
+fired is evidence (1 − r)/(1 − ρ) against it rather than 1 − r.
+``repeats="independent"`` is the plain product of per-view likelihoods.
 
 ``repeats="lookalike"`` (avskit's extension, docs/method.md §2) models a look-alike
 instead of discounting it: every place m is either a look-alike (it fires, i.e. a
@@ -70,21 +78,16 @@ Gaussian spreads one object's mass over neighbouring cells). ``confidence`` was 
 on non-benchmark scenes (docs/reproduction.md). ``exit="tau"`` keeps the paper's c/k.
 
 Deadline (``deadline``, moves). When a detector cannot tell its look-alike from the
-target (the shipped TDID's false positives repeat as often as the target is detected),
-the posterior may never reach ``confidence``, and an episode that keeps searching until
-the 200-move limit is a certain failure. After ``deadline`` real moves PD exits at the
-most probable location, in view or not, leaving the rest of the budget for docking
-(exit reason ``deadline``). 150 leaves 50 moves, more than the docking paths of the
-benchmark need; it is a choice, checked afterwards on the tuning scenes against 120, 170
-and 185 moves (docs/reproduction.md).
+target, the posterior may never reach ``confidence``; after ``deadline`` real moves PD
+exits at the most probable location, in view or not, leaving the rest of the budget for
+docking (exit reason ``deadline``; 150, checked against 120, 170 and 185 moves in
+docs/reproduction.md). Every exit carries its ``confidence`` (:class:`avskit.interfaces.Exit`):
+the mass within ``merge_radius`` of the location (``exit=tau``, paper, floor: R there).
 
-Revisits (``revisits``). Every detector here gives one frame the same detections each time
-(AVD's images are fixed; ``sim`` seeds per episode and pose), so a view from a pose
-already observed is the same observation again, not new evidence. ``count`` (default, the
-paper's per-step product) multiplies it in anyway: a robot that steps back and forth
-between two poses drives R towards whatever those two frames say. ``skip`` counts each
-pose once (the look-alike model's evidence too); the deadline still counts every move.
-Measured in docs/reproduction.md.
+Revisits (``revisits``). Every detector here gives one frame the same detections each
+time, so a view from a pose already observed is no new evidence. ``count`` (default, the
+paper's per-step product) multiplies it in anyway; ``skip`` counts each pose once (the
+look-alike model's evidence too); the deadline still counts every move.
 
 ``paper`` is the paper's literal rule as printed: detected → ``d_j = 0`` outside the FOV
 and N(x_j; μ, σ²I) inside; not detected → ``d_j = F1`` inside the FOV and ``1 − F1``
@@ -105,14 +108,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from avskit.detection.model import (GENERIC_MODEL, REPEAT_RADIUS, DetectionModel, DetectorBelief, LookalikeModel,
-                                    class_model, detector_calibration_path)
+from avskit.detection.model import (CLASS_CHOICES, GENERIC_MODEL, REPEAT_RADIUS, DetectionModel, DetectorBelief,
+                                    LookalikeModel, class_model, detector_calibration_path,
+                                    location_sq_dists)
 from avskit.formats.calibration import DEFAULT_F1, load_calibration
 from avskit.errors import OptionError
 from avskit.interfaces import Exit, Observation, TerminationRule
 
 MODELS = ("derived", "paper", "floor")
 REPEATS = ("sticky", "sticky-both", "independent", "lookalike")
+IN_VIEW = ("measured", "product")
 #: ``repeats=lookalike``: the floor of the landing kernel (a detection of the target lands on
 #: a neighbour at least this fraction as often as on its own place)
 KERNEL_FLOOR = 0.05
@@ -130,7 +135,7 @@ class ProbTermination(TerminationRule):
         calibration: str | None = field(default=None, metadata={"help": "calibration JSON (``avskit detectors calibrate``); default: the detector's own"})
         confidence: float = field(default=0.999, metadata={"min": 0, "min_open": True, "max": 1, "help": "derived: posterior mass near a location in view that ends exploration"})
         merge_radius: float = field(default=0.5, metadata={"min": 0, "help": "derived: radius (m) within which posterior mass counts for one location"})
-        repeats: str = field(default="sticky", metadata={"help": "derived: repeated false positives: sticky (a repeat detection's FP likelihood is the measured ρ), sticky-both (also a miss near a place that fired: (1 − r)/(1 − ρ)) or independent"})
+        repeats: str = field(default="sticky", metadata={"help": "derived: repeated false positives: sticky (a repeat detection's FP likelihood is the measured ρ spread over the places within 0.5 m in view), sticky-both (also a miss near a place that fired: (1 − r)/(1 − ρ)) or independent"})
         background: float = field(default=0.1, metadata={"min": 0, "max": 1, "help": "repeats=lookalike: a background place's fire rate b as a fraction of the mean per-place rate u"})
         scores: bool = field(default=True, metadata={"help": "derived: weigh a detection by its calibrated score likelihood ratio"})
         exit: str = field(default="", metadata={"help": "exit rule: posterior (``confidence``; derived's default) or tau (paper's c/k)"})
@@ -142,6 +147,9 @@ class ProbTermination(TerminationRule):
         recall: float | None = field(default=None, metadata={"min": 0, "max": 1, "help": "override the calibrated recall r for every class"})
         fp_rate: float | None = field(default=None, metadata={"min": 0, "max": 1, "help": "override the calibrated false-positive rate f per frame for every class"})
         f1: float | None = field(default=None, metadata={"min": 0, "max": 1, "help": "paper/floor: force one F1 for every class"})
+        classes: str = field(default="class", metadata={"help": "derived: per-class r and f: pooled (every class the pooled values), class (the class's own with enough frames) or shrunk (toward pooled by shrink_frames)"})
+        shrink_frames: float = field(default=50.0, metadata={"min": 0, "help": "classes=shrunk: n0 of (n x_class + n0 x_pooled) / (n + n0)"})
+        in_view: str = field(default="measured", metadata={"help": "derived: wrong detections with the target in view: measured (the calibration's fp_rate_in_view w) or product ((1 − r) f)"})
 
         def __post_init__(self) -> None:
             if self.model not in MODELS:
@@ -150,6 +158,9 @@ class ProbTermination(TerminationRule):
                 raise OptionError(f"prob: repeats must be one of {', '.join(REPEATS)}, got {self.repeats!r}")
             if self.revisits not in ("skip", "count"):
                 raise OptionError(f"prob: revisits must be skip or count, got {self.revisits!r}")
+            for name, choices in (("classes", CLASS_CHOICES), ("in_view", IN_VIEW)):
+                if getattr(self, name) not in choices:
+                    raise OptionError(f"prob: {name} must be one of {', '.join(choices)}, got {getattr(self, name)!r}")
             if self.exit not in ("", "posterior", "tau"):
                 raise OptionError(f"prob: exit must be posterior or tau, got {self.exit!r}")
             if self.exit == "posterior" and self.model != "derived":
@@ -185,10 +196,12 @@ class ProbTermination(TerminationRule):
         if o.model == "derived":
             self.dm = self._derived_model(calib, target, detector)
             self.sigma = o.sigma if o.sigma is not None else self.dm.sigma
+            # w: wrong detections per frame with the target in view (None: the product (1 − r) f)
+            self.w = self.dm.fp_rate_in_view if o.in_view == "measured" else None
             # locations within REPEAT_RADIUS of one where a detection landed (kept up to date
             # in update(): a repeat there is expected from a look-alike)
             self.near_fired = np.zeros(self.k, dtype=bool)
-            self._d2 = _sq_dists(self.locations)
+            self._d2 = location_sq_dists(self.locations)
             # 1.0 where two locations are within merge_radius: R's mass near each j is near @ R
             self.near = (self._d2 <= o.merge_radius ** 2).astype(float)
             self._most_near = int(self.near.sum(axis=1).max())  # the largest neighbourhood
@@ -258,14 +271,15 @@ class ProbTermination(TerminationRule):
     def _derived_model(self, calib, target, detector) -> DetectionModel:
         o = self.options
         if calib is not None:
-            dm = class_model(calib, target.instance_id)
+            dm = class_model(calib, target.instance_id, classes=o.classes, shrink_frames=o.shrink_frames)
         else:
             dm = GENERIC_MODEL
         if o.recall is not None or o.fp_rate is not None:
             dm = DetectionModel(recall=dm.recall if o.recall is None else o.recall,
                                 fp_rate=dm.fp_rate if o.fp_rate is None else o.fp_rate, sigma=dm.sigma,
                                 source=dm.source + " + options", recall_by_distance=() if o.recall is not None
-                                else dm.recall_by_distance, repeat=dm.repeat, pooled_recall=dm.pooled_recall)
+                                else dm.recall_by_distance, repeat=dm.repeat, pooled_recall=dm.pooled_recall,
+                                fp_rate_in_view=dm.fp_rate_in_view)
         return dm
 
     # -- the likelihood ----------------------------------------------------------------
@@ -298,10 +312,13 @@ class ProbTermination(TerminationRule):
         return out
 
     def _derived_likelihood(self, obs: Observation) -> np.ndarray:
-        fov = obs.fov
+        fov, w = obs.fov, self.w
         r = self.recall_in_view(obs)
         if not obs.detected:
-            d = np.where(fov, 1.0 - r, 1.0)
+            if w is None:
+                d = np.where(fov, 1.0 - r, 1.0)
+            else:  # P(o = 0 | j ∈ F) = 1 − r_j − w against P(o = 0 | j ∉ F) = 1 − f
+                d = np.where(fov, np.maximum(1.0 - r - w, 1e-6) / max(1.0 - self.dm.fp_rate, 1e-6), 1.0)
             if self.options.repeats == "sticky-both" and self.dm.repeat is not None:
                 # a look-alike that fired before fires again with ρ, so under "the target is
                 # elsewhere" a miss there has probability 1 − ρ: in view and near a fired
@@ -311,11 +328,14 @@ class ProbTermination(TerminationRule):
         m = int(obs.detections[0].location)
         n_fov = max(int(fov.sum()), 1)
         fp = self.dm.fp_rate / n_fov
+        fp_in = (1.0 - r) * fp if w is None else w / n_fov  # the wrong-detection term for j in F
         if self.options.repeats != "independent" and self.dm.repeat is not None and self.near_fired[m]:
-            fp = max(fp, float(self.dm.repeat))
+            # ρ is per neighbourhood: spread over the places within REPEAT_RADIUS of m in view
+            rho = float(self.dm.repeat) / max(int(np.count_nonzero(self.repeat_near[m] & fov)), 1)
+            fp, fp_in = max(fp, rho), np.maximum(fp_in, (1.0 - r) * rho if w is None else rho)
         # the score's likelihood ratio P(s | true) / P(s | false) scales the true-detection term
         lam = self.dm.score_ratio(float(obs.detections[0].score)) if self.options.scores else 1.0
-        return np.where(fov, lam * r * self._kernel(m, fov) + (1.0 - r) * fp, fp)
+        return np.where(fov, lam * r * self._kernel(m, fov) + fp_in, fp)
 
     def _paper_likelihood(self, obs: Observation) -> np.ndarray:
         fov = obs.fov
@@ -361,14 +381,16 @@ class ProbTermination(TerminationRule):
         return self._exit(obs)
 
     def _exit(self, obs) -> Exit | None:
+        """The exit, if any, with its ``confidence``: the mass within merge_radius of the
+        location (``exit=tau`` and paper/floor: R there), also at the deadline."""
         self.moves += 1
         dl = self.options.deadline
+        tau = self.exit_rule == "tau"
         if dl and self.moves >= dl:  # out of time: the most probable location, in view or not
             j = int(np.argmax(self.R))
-            return Exit(j, (float(self.locations[j, 0]), float(self.locations[j, 1])), "deadline")
-        if self.exit_rule == "tau":
-            score = self.R
-            thr = self.tau
+            return self._exit_at(j, "deadline", self.R[j] if tau else self.near[j] @ self.R)
+        if tau:
+            score, thr = self.R, self.tau
         else:
             thr = self.options.confidence
             if not self._may_reach(thr):
@@ -378,7 +400,10 @@ class ProbTermination(TerminationRule):
         if inview.size == 0:
             return None
         j = int(inview[np.argmax(self.R[inview])])
-        return Exit(j, (float(self.locations[j, 0]), float(self.locations[j, 1])), "probability")
+        return self._exit_at(j, "probability", score[j])
+
+    def _exit_at(self, j: int, reason: str, mass) -> Exit:
+        return Exit(j, (float(self.locations[j, 0]), float(self.locations[j, 1])), reason, min(float(mass), 1.0))
 
     def _may_reach(self, thr: float) -> bool:
         """False when no location's mass within merge_radius can reach ``thr``: a
@@ -411,26 +436,10 @@ class ProbTermination(TerminationRule):
         d = super().describe()
         if getattr(self, "dm", None) is not None and self.options.model == "derived":
             d["detection_model"] = {"recall": self.dm.recall, "fp_rate": self.dm.fp_rate, "sigma": self.sigma,
-                                    "repeat": self.dm.repeat, "source": self.dm.source}
+                                    "repeat": self.dm.repeat, "fp_rate_in_view": self.w, "source": self.dm.source}
             if self.options.repeats == "lookalike" and getattr(self, "pi", None) is not None:
                 d["detection_model"].update(lookalike_rate=self.q, background_rate=self.b, lookalike_prior=self.pi)
         elif getattr(self, "f1", None) is not None:
             d["f1"], d["f1_source"] = self.f1, self.f1_source
         return d
 
-
-_D2_MEMO: dict = {}
-
-
-def _sq_dists(xy: np.ndarray) -> np.ndarray:
-    """(k, k) squared distances between locations, memoised per locations array."""
-    key = id(xy)
-    hit = _D2_MEMO.get(key)
-    if hit is not None and hit[0] is xy:
-        return hit[1]
-    diff = xy[:, None, :] - xy[None, :, :]
-    d2 = np.einsum("ijk,ijk->ij", diff, diff)
-    if len(_D2_MEMO) > 16:
-        _D2_MEMO.clear()
-    _D2_MEMO[key] = (xy, d2)
-    return d2

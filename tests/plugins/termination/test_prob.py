@@ -172,11 +172,12 @@ def test_sticky_repeats_count_less(tiny_scene, tmp_path):
     for pd in (ind, sticky):
         pd.update(det_at(tiny_scene, pose, m))
     assert sticky.R[m] < ind.R[m]
-    # the repeat's false-positive likelihood is ρ
+    # the repeat's false-positive likelihood is ρ spread over the places near m in view
     F = np.flatnonzero(tiny_scene.L[pose])
     assert sticky.D[~tiny_scene.L[pose]][0] / sticky.D.sum() == pytest.approx(sticky.D[~tiny_scene.L[pose]][0])
     raw = sticky._derived_likelihood(det_at(tiny_scene, pose, m))
-    assert raw[~tiny_scene.L[pose]][0] == pytest.approx(0.4)
+    n_near = int((sticky.repeat_near[m] & tiny_scene.L[pose]).sum())
+    assert n_near == 2 and raw[~tiny_scene.L[pose]][0] == pytest.approx(0.4 / n_near)
     assert ind._derived_likelihood(det_at(tiny_scene, pose, m))[~tiny_scene.L[pose]][0] == pytest.approx(0.2 / len(F))
 
 
