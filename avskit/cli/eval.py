@@ -18,6 +18,12 @@ from avskit.cli.report import report_after_interrupt, write_report
 from avskit.errors import ExitCode
 
 DEFAULT_METHODS = "pomp,pomp-be,pomp-pd,pomp-be-pd,random"
+#: ``--scenes``' help: the scene names and groups
+SCENES_HELP = ("Comma list of scenes and groups. A name is one scene, as in avskit search: easy, medium, hard, "
+               "hard-3 (quick synthetic scenes), syn_easy_1 ... (the benchmark scenes), syn_easy_1-7 ... (a "
+               "benchmark scene's settings with generator seed 7: tuning scenes), Home_005_2 ... (AVD scans, need "
+               "--dataset-root). Groups: benchmark (all 8 benchmark scenes), benchmark:easy|medium|hard (those of "
+               "one difficulty).")
 
 
 def register(app: typer.Typer) -> None:
@@ -26,12 +32,7 @@ def register(app: typer.Typer) -> None:
     @app.command("eval", short_help="Benchmark methods on scenes (every target and start).")
     def eval_cmd(
         out: Path = typer.Option(..., "--out", help="Output directory (episodes.jsonl, run.json, summary.md/.csv)."),
-        scenes: str = typer.Option("benchmark", "--scenes",
-                                   help="Comma list of scenes and groups. A name is one scene, as in avskit search: "
-                                        "easy, medium, hard, hard-3 (quick synthetic scenes), syn_easy_1 ... (the "
-                                        "benchmark scenes), Home_005_2 ... (AVD scans, need --dataset-root). Groups: "
-                                        "benchmark (all 8 benchmark scenes), benchmark:easy|medium|hard (those of one "
-                                        "difficulty)."),
+        scenes: str = typer.Option("benchmark", "--scenes", help=SCENES_HELP),
         methods: str = typer.Option(DEFAULT_METHODS, "--methods",
                                     help="Comma list of presets (pomp, pomp-be, pomp-pd, pomp-be-pd, random, pomp-da-pd, frontier) or "
                                          "mixes belief+termination+docking[+planner]."),

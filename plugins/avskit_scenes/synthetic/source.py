@@ -9,7 +9,10 @@ Scene names:
   ``syn_easy_1`` … ``syn_hard_3``. Generated on first use and written **in AVD format**
   (:func:`avskit_scenes.avd.writer.write_scene`), then read back by the AVD loader
   (:func:`avskit_scenes.avd.source.load_scene_folder`), so benchmark runs exercise the same code
-  path as the real dataset. Without the AVD I/O modules they fall back to the ``.npz`` cache.
+  path as the real dataset. Without the AVD I/O modules they fall back to the ``.npz`` cache;
+* a benchmark scene's **family** ``<benchmark scene>-<seed>`` (e.g. ``syn_medium_1-7``): that
+  scene's difficulty, generator params and frame size with another generator seed, cached in
+  AVD format like it (:func:`family_base`): tuning scenes whose statistics are the benchmark's.
 
 Cache: ``$AVSKIT_CACHE`` if set, else ``$XDG_CACHE_HOME/avskit``, else ``~/.cache/avskit``;
 under ``synthetic/``, keyed per scene by :data:`~.generator.GENERATOR_VERSION`, a hash of the
@@ -35,6 +38,8 @@ from avskit.errors import SceneError
 from avskit.runtime.fileio import atomic_write
 from avskit.interfaces import SceneSource
 
+from avskit_scenes.synthetic.cachelock import (STALE_TMP_S, _clean_if_idle, _generation_lock,  # noqa: F401
+                                               _remove_stale_temporaries)
 from avskit_scenes.synthetic.npz import load_npz, save_npz
 
 #: quick scenes: name → (difficulty, seed, AVD scene number)
@@ -68,6 +73,11 @@ BENCHMARK: dict[str, dict] = {
 }
 
 _DYNAMIC = re.compile(r"^(easy|medium|hard)-(\d+)$")
+#: a benchmark scene's family: ``syn_medium_1-7`` = syn_medium_1's difficulty, generator params and frame size
+#: with generator seed 7 (:func:`family_base`)
+_FAMILY = re.compile(r"^(syn_[a-z]+_\d+)-(\d+)$")
+#: AVD scene number of a family scene (that of the dynamic ``<difficulty>-<seed>`` scenes: never a benchmark's)
+FAMILY_NUMBER = 900
 #: frames of benchmark scenes as written to disk (the generator's frame_size must match: the map is built from them)
 BENCHMARK_IMAGE_SIZE = (320, 180)
 
@@ -124,6 +134,7 @@ def prune_cache(dry_run: bool = False) -> list[Path]:
     for p in sorted(root.iterdir()):
         k = p.name[4:] if p.name.startswith("avd-") else (p.name.split(".")[1] if p.name.count(".") >= 2 else "")
         current = k in keys or (k.startswith(code_key() + "-") and _DYNAMIC.match(p.name.split(".")[0]) is not None)
+        current = current or _is_current_family_entry(p, k)
         if not current and (p.name.startswith("avd-") or p.suffix in (".npz", ".json")):
             stale.append(p)
     if not dry_run:
@@ -138,8 +149,55 @@ def prune_cache(dry_run: bool = False) -> list[Path]:
     return stale
 
 
+def _is_current_family_entry(p: Path, key: str) -> bool:
+    """Whether cache entry ``p`` (key ``key``) holds a family scene (:func:`family_base`) of the current settings."""
+    if p.name.startswith("avd-") and p.is_dir():
+        names = [c.name for c in p.iterdir() if c.is_dir() and not c.name.startswith(".")]
+    else:
+        names = [p.name.split(".")[0]]
+    for name in names:
+        try:
+            if family_base(name) is not None and scene_key(name) == key:
+                return True
+        except SceneError:
+            continue
+    return False
+
+
+def family_base(name: str) -> tuple[str, int] | None:
+    """(benchmark scene, seed) of a family name ``<benchmark scene>-<seed>``, None for other names.
+
+    A family scene is made like its benchmark scene (difficulty, generator params, frame size,
+    written in AVD format) with another generator seed: tuning scenes whose statistics are the
+    benchmark's. An unknown benchmark name, or the benchmark scene's own seed (that would be
+    the benchmark scene itself), raises :class:`~avskit.errors.SceneError`.
+    """
+    m = _FAMILY.match(name)
+    if m is None:
+        return None
+    base, seed = m.group(1), int(m.group(2))
+    if base not in BENCHMARK:
+        close = difflib.get_close_matches(base, list(BENCHMARK), n=3)
+        hint = f"; did you mean {', '.join(c + '-' + m.group(2) for c in close)}?" if close else ""
+        raise SceneError(f"synthetic: unknown benchmark scene {base!r} in {name!r} (a family is "
+                         f"<benchmark scene>-<seed>, benchmark scenes: {', '.join(BENCHMARK)}){hint}")
+    if seed == int(BENCHMARK[base]["seed"]):
+        raise SceneError(f"synthetic: {name!r} has {base}'s own seed {seed}: that is the benchmark scene {base} "
+                         "itself; pick another seed for a tuning scene")
+    return base, seed
+
+
+def is_avd_cached(name: str) -> bool:
+    """Whether a scene is cached as an AVD folder: the benchmark scenes and their families."""
+    return name in BENCHMARK or _FAMILY.match(name) is not None
+
+
 def scene_spec(name: str) -> tuple[str, int, dict, int]:
     """(difficulty, seed, generator overrides, AVD scene number) of a synthetic scene name."""
+    fam = family_base(name)
+    if fam is not None:
+        b = BENCHMARK[fam[0]]
+        return b["difficulty"], fam[1], dict(b["params"], frame_size=BENCHMARK_IMAGE_SIZE), FAMILY_NUMBER
     if name in QUICK:
         d, s, num = QUICK[name]
         return d, s, {}, num
@@ -149,7 +207,7 @@ def scene_spec(name: str) -> tuple[str, int, dict, int]:
     m = _DYNAMIC.match(name)
     if m:
         return m.group(1), int(m.group(2)), {}, 900
-    known = list(QUICK) + list(BENCHMARK) + ["<difficulty>-<seed>"]
+    known = list(QUICK) + list(BENCHMARK) + ["<difficulty>-<seed>", "<benchmark scene>-<seed>"]
     close = difflib.get_close_matches(name, list(QUICK) + list(BENCHMARK), n=3)
     hint = f"; did you mean {', '.join(close)}?" if close else ""
     raise SceneError(f"synthetic: unknown scene {name!r}; known: {', '.join(known)}{hint}")
@@ -168,7 +226,8 @@ class SyntheticSource(SceneSource):
     """Procedurally generated apartments: quick scenes and the 8-scene benchmark set (module doc)."""
 
     name = "synthetic"
-    summary = "procedural apartments: easy/medium/hard, <difficulty>-<seed>, benchmark syn_easy_1…syn_hard_3"
+    summary = ("procedural apartments: easy/medium/hard, <difficulty>-<seed>, benchmark syn_easy_1…syn_hard_3, "
+               "their families syn_easy_1-<seed>…")
 
     @dataclass(frozen=True)
     class Options:
@@ -202,7 +261,7 @@ class SyntheticSource(SceneSource):
         return out
 
     def has_scene(self, name: str) -> bool:
-        return name in QUICK or name in BENCHMARK or bool(_DYNAMIC.match(name))
+        return name in QUICK or name in BENCHMARK or bool(_DYNAMIC.match(name) or _FAMILY.match(name))
 
     # -- loading ---------------------------------------------------------------------------
     def load(self, name: str):
@@ -213,7 +272,7 @@ class SyntheticSource(SceneSource):
         scene_spec(name)  # unknown names fail here, helpfully
         if not self.options.cache:
             scene = generate(name)
-        elif name in BENCHMARK and self.options.benchmark_format == "avd" and _avd_io() is not None:
+        elif is_avd_cached(name) and self.options.benchmark_format == "avd" and _avd_io() is not None:
             scene = self._load_benchmark_avd(name)
         else:
             scene = self._load_npz_cached(name)
@@ -231,7 +290,7 @@ class SyntheticSource(SceneSource):
         return cache_root() / "synthetic" / f"{name}.{scene_key(name)}.json"
 
     def _cached(self, name: str) -> bool:
-        if name in BENCHMARK and self.options.benchmark_format == "avd":
+        if is_avd_cached(name) and self.options.benchmark_format == "avd":
             return (self.scene_dir(name) / "annotations.json").exists()
         return self._npz_path(name).exists()
 
@@ -368,54 +427,6 @@ def _say(msg: str) -> None:
     import sys
 
     print(msg, file=sys.stderr)
-
-
-def _generation_lock(folder: Path, name: str):
-    """The per-scene lock (``filelock``) under which a cache entry is generated or replaced."""
-    from filelock import FileLock
-
-    folder.mkdir(parents=True, exist_ok=True)
-    return FileLock(str(folder / f".{name}.lock"))
-
-
-def _clean_if_idle(folder: Path, name: str) -> None:
-    """Remove stale temporaries of ``name`` now, unless a generation of it holds the lock."""
-    from filelock import Timeout
-
-    if not folder.is_dir() or not any(folder.glob(f".{name}.tmp-*")):
-        return
-    lock = _generation_lock(folder, name)
-    try:
-        with lock.acquire(timeout=0):
-            _remove_stale_temporaries(folder, name)
-    except (Timeout, OSError):
-        pass
-
-
-#: a temporary generation folder untouched this long is from a killed run (seconds)
-STALE_TMP_S = 30.0
-
-
-def _remove_stale_temporaries(folder: Path, name: str) -> list[Path]:
-    """Remove ``.NAME.tmp-*`` folders that killed generations left in ``folder``.
-
-    Called with the generation lock held, so no generator of this version is writing one;
-    a folder that still changed in the last :data:`STALE_TMP_S` seconds is left alone (a
-    generator that does not take the lock, such as another avskit version's, may be writing it).
-    """
-    import shutil
-    import time
-
-    removed = []
-    for tmp in folder.glob(f".{name}.tmp-*"):
-        try:
-            newest = max([tmp.stat().st_mtime] + [p.stat().st_mtime for p in tmp.iterdir() if p.is_dir()])
-        except OSError:
-            continue
-        if time.time() - newest >= STALE_TMP_S:
-            shutil.rmtree(tmp, ignore_errors=True)
-            removed.append(tmp)
-    return removed
 
 
 def _avd_io():
