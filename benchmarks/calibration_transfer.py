@@ -1,7 +1,7 @@
 """Does a detector's calibration on tuning scenes predict the benchmark's? (issue 29)
 
     python benchmarks/calibration_transfer.py --detector sim \\
-        --tune syn_easy_1-51,syn_easy_2-51,syn_medium_1-51,syn_medium_2-51,syn_medium_3-51,syn_hard_1-51,syn_hard_2-51,syn_hard_3-51 \\
+        --tune syn_easy_1-52,syn_easy_2-57,syn_medium_1-56,syn_medium_2-58,syn_medium_3-52,syn_hard_1-51,syn_hard_2-53,syn_hard_3-56 \\
         --bench benchmark --max-frames 30
 
 Calibrates the detector on each scene set as ``avskit detectors calibrate`` does

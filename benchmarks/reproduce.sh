@@ -11,13 +11,13 @@ for d in gt sim tdid; do
 done
 
 # 2. tuning PD's exit confidence on other non-benchmark scenes (sim)
-python benchmarks/tune_pd.py --detector sim --methods pomp,pomp-pd,pomp-be-pd --max-episodes 30 \
+python benchmarks/tune_pd.py --scenes easy-14,medium-24,hard-34 --detector sim --methods pomp,pomp-pd,pomp-be-pd --max-episodes 30 \
     --grid termination.confidence=0.99,0.999,0.9999 | tee "$R/tune_sim.txt"
-python benchmarks/tune_pd.py --detector sim --methods pomp-pd --max-episodes 30 --grid termination.scores=false \
+python benchmarks/tune_pd.py --scenes easy-14,medium-24,hard-34 --detector sim --methods pomp-pd --max-episodes 30 --grid termination.scores=false \
     --grid termination.confidence=0.5,0.8,0.95,0.99,0.999,0.9999 | tee "$R/tune_sim_noscores.txt"
 
 #    and for tdid (repeats x confidence)
-python benchmarks/tune_pd.py --detector tdid --methods pomp,pomp-pd,pomp-be-pd --max-episodes 30 \
+python benchmarks/tune_pd.py --scenes easy-14,medium-24,hard-34 --detector tdid --methods pomp,pomp-pd,pomp-be-pd --max-episodes 30 \
     --grid termination.repeats=sticky,sticky-both --grid termination.confidence=0.99,0.999 | tee "$R/tune_tdid.txt"
 
 # 3. the benchmark: 8 scenes, every target x its AVDB starts, five methods, three detectors

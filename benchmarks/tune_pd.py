@@ -4,12 +4,23 @@
         --grid termination.confidence=0.5,0.7,0.9 --grid termination.repeats=sticky,independent
 
 Runs ``avskit eval``'s protocol (every target × its AVDB starts, or ``--max-episodes``
-per scene) on the tuning scenes (default ``easy-14,medium-24,hard-34``: generated, not
-among the 8 benchmark scenes, not TDID's training scenes ``easy-11/12, medium-21/22,
-hard-31``, not its calibration scenes ``easy-13, medium-23, hard-33``) for every
-combination of the ``--grid`` values, and prints SR / APL / SPL and the error types per
-method and setting. Methods without the option (``pomp`` has no ``prob`` termination)
-run once per setting with identical results; they are the reference row.
+per scene) on the tuning scenes for every combination of the ``--grid`` values, and prints
+SR / APL / SPL and the error types per method and setting. Methods without the option
+(``pomp`` has no ``prob`` termination) run once per setting with identical results; they
+are the reference row.
+
+The default tuning scenes (``TUNING_SCENES``) are the benchmark scenes' families, one
+per benchmark scene: ``syn_easy_1-52, syn_easy_2-57, syn_medium_1-56, syn_medium_2-58,
+syn_medium_3-52, syn_hard_1-51, syn_hard_2-53, syn_hard_3-56``. Each is made with its
+benchmark scene's generator parameters and frame size (docs/scenes.md), so a detector
+sees there what it sees on the benchmark; its seed (51-60, none of TDID's training or
+calibration seeds, distinct within a difficulty) is the one whose layout has the pose
+count and low-furniture area (k ≈ 28 per m²) closest to its benchmark scene's, chosen
+from the layouts alone, before any detector ran. ``benchmarks/calibration_transfer.py``
+checks a detector's calibration there against the benchmark's. The earlier tuning scenes
+``easy-14,medium-24,hard-34`` (``QUICK_TUNING_SCENES``: default generator parameters,
+frames at the default size), on which the settings and numbers in docs/reproduction.md
+were tuned, are ``--scenes easy-14,medium-24,hard-34``.
 """
 from __future__ import annotations
 
@@ -20,7 +31,11 @@ import sys
 import tempfile
 import time
 
-TUNING_SCENES = "easy-14,medium-24,hard-34"
+#: the default tuning scenes: the benchmark scenes' families (module docstring)
+TUNING_SCENES = ("syn_easy_1-52,syn_easy_2-57,syn_medium_1-56,syn_medium_2-58,syn_medium_3-52,"
+                 "syn_hard_1-51,syn_hard_2-53,syn_hard_3-56")
+#: the tuning scenes before issue 29 (quick scenes: default generator parameters and frame size)
+QUICK_TUNING_SCENES = "easy-14,medium-24,hard-34"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -28,7 +43,8 @@ def main(argv: list[str] | None = None) -> int:
     from avskit.results.metrics import summarise
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--scenes", default=TUNING_SCENES)
+    ap.add_argument("--scenes", default=TUNING_SCENES,
+                    help=f"tuning scenes (default: the benchmark's families; the earlier set: {QUICK_TUNING_SCENES})")
     ap.add_argument("--methods", default="pomp,pomp-pd,pomp-be-pd")
     ap.add_argument("--detector", default="sim")
     ap.add_argument("--grid", action="append", default=[], help="SLOT.NAME=V1,V2,... (repeatable)")

@@ -74,3 +74,20 @@ def test_an_unknown_scene_is_one_line(capsys):
     assert _script().main(["--detector", "sim", "--tune", "no_such_scene", "--bench", "easy"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("calibration_transfer: error:") and "no_such_scene" in err and "\n" not in err
+
+
+def test_tune_pd_tunes_on_one_family_scene_per_benchmark_scene():
+    from avskit_scenes.synthetic.source import BENCHMARK, family_base
+
+    spec = importlib.util.spec_from_file_location("tune_pd", REPO / "benchmarks" / "tune_pd.py")
+    tune_pd = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tune_pd)
+    family = [family_base(n) for n in tune_pd.TUNING_SCENES.split(",")]
+    assert sorted(base for base, _ in family) == sorted(BENCHMARK)
+    tdid_seeds = {11, 12, 13, 14, 21, 22, 23, 24, 31, 32, 33, 34}  # TDID's training, calibration, old tuning scenes
+    assert not {seed for _, seed in family} & tdid_seeds
+    by_difficulty = {}
+    for base, seed in family:
+        by_difficulty.setdefault(BENCHMARK[base]["difficulty"], []).append(seed)
+    assert all(len(set(s)) == len(s) for s in by_difficulty.values())  # no two alike apartments
+    assert tune_pd.QUICK_TUNING_SCENES == "easy-14,medium-24,hard-34"
