@@ -64,7 +64,8 @@ def load_scene(name: str, dataset_root: str | None = None, source: str | None = 
     close = difflib.get_close_matches(name, known, n=3)
     hint = f"; did you mean {', '.join(close)}?" if close else ""
     raise AvskitError(f"unknown scene {name!r}; known scenes: {', '.join(known) or '(none)'}, and "
-                      "easy-N / medium-N / hard-N (any N: a synthetic scene of that seed); AVD scenes "
+                      "easy-N / medium-N / hard-N (any N: a synthetic scene of that seed), syn_easy_1-N ... "
+                      "(a benchmark scene's settings with seed N); AVD scenes "
                       f"(Home_005_2 ...) need --dataset-root{hint}")
 
 

@@ -108,3 +108,10 @@ def test_the_eval_help_names_the_families():
     from avskit.cli.eval import SCENES_HELP
 
     assert "syn_easy_1-7" in SCENES_HELP
+
+
+def test_an_unknown_scene_names_the_families():
+    import avskit
+
+    with pytest.raises(avskit.errors.AvskitError, match="syn_easy_1-N"):
+        avskit.load_scene("no_such_scene")
