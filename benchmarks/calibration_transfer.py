@@ -95,12 +95,17 @@ def markdown(rows: list[dict], tune_names: list[str], bench_names: list[str]) ->
     return "\n".join(lines)
 
 
-def calibrate_set(detector, names: list[str], max_frames: int | None, seed: int) -> dict:
-    """The calibration of ``detector`` on the named scenes (loaded, generated on first use)."""
+def calibrate_set(detector, names: list[str], max_frames: int | None, seed: int, label: str = "frames") -> dict:
+    """The calibration of ``detector`` on the named scenes (loaded, generated on first use),
+    with a progress line on stderr."""
     from avskit.cli.common import load_scenes
     from avskit.detection.calibrate import calibrate
+    from avskit.runtime.progress import Progress
 
-    return calibrate(detector, load_scenes(names), max_frames=max_frames, seed=seed)
+    scenes = load_scenes(names)
+    total = sum((min(max_frames, s.n) if max_frames else s.n) * len(s.targets) for s in scenes)
+    with Progress(label, total, unit="frames/s") as progress:
+        return calibrate(detector, scenes, max_frames=max_frames, seed=seed, on_frame=progress.advance)
 
 
 def run(args) -> dict:
@@ -120,7 +125,7 @@ def run(args) -> dict:
     for key, names in (("tune", tune_names), ("bench", bench_names)):
         det = get_registry().create("detector", args.detector, dict(opts))  # a fresh detector per set
         t0 = time.perf_counter()
-        cal = calibrate_set(det, names, args.max_frames, args.seed)
+        cal = calibrate_set(det, names, args.max_frames, args.seed, label=f"{key} frames")
         stats[key] = set_stats(cal)
         out[key] = {"scenes": names, "seconds": round(time.perf_counter() - t0, 1), "stats": stats[key]}
     out["rows"] = compare(stats["tune"], stats["bench"])
