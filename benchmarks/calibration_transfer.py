@@ -61,6 +61,26 @@ def set_stats(calibration: dict) -> dict[str, dict]:
     }
 
 
+def clustered_stats(per_scene: list[dict[str, dict]]) -> dict[str, dict]:
+    """{statistic: {value, se, n}} pooled over scenes, with a scene-clustered standard error:
+    the pooled ratio p = Σ y_s / Σ n_s and sqrt(m/(m − 1) Σ (y_s − p n_s)²) / Σ n_s over the
+    m scenes (frames of one scene share its objects and look-alikes, so they are not
+    independent draws; this SE counts scenes, not frames). σ is pooled the same way."""
+    out = {}
+    for key in per_scene[0]:
+        parts = [(st[key]["value"] * st[key]["n"], st[key]["n"]) for st in per_scene
+                 if st[key]["value"] is not None and st[key]["n"]]
+        n = sum(w for _, w in parts)
+        m = len(parts)
+        if not n:
+            out[key] = {"value": None, "se": None, "n": 0, "scenes": m}
+            continue
+        p = sum(y for y, _ in parts) / n
+        se = math.sqrt(m / (m - 1) * sum((y - p * w) ** 2 for y, w in parts)) / n if m > 1 else None
+        out[key] = {"value": p, "se": se, "n": n, "scenes": m}
+    return out
+
+
 def compare(tune: dict[str, dict], bench: dict[str, dict]) -> list[dict]:
     """One row per statistic: both values, the difference, its 2-se limit and whether they agree."""
     rows = []
@@ -120,13 +140,16 @@ def run(args) -> dict:
     tune_names, bench_names = resolve_scene_names(args.tune), resolve_scene_names(args.bench)
     opts = parse_option_pairs(args.detector_opt)
     out: dict = {"detector": args.detector, "detector_options": opts, "max_frames": args.max_frames,
-                 "seed": args.seed}
+                 "seed": args.seed, "clustered": bool(args.clustered)}
     stats = {}
     for key, names in (("tune", tune_names), ("bench", bench_names)):
         det = get_registry().create("detector", args.detector, dict(opts))  # a fresh detector per set
         t0 = time.perf_counter()
-        cal = calibrate_set(det, names, args.max_frames, args.seed, label=f"{key} frames")
-        stats[key] = set_stats(cal)
+        if args.clustered:  # one calibration per scene, pooled with a scene-clustered SE
+            stats[key] = clustered_stats([set_stats(calibrate_set(det, [n], args.max_frames, args.seed,
+                                                                  label=f"{key} {n} frames")) for n in names])
+        else:
+            stats[key] = set_stats(calibrate_set(det, names, args.max_frames, args.seed, label=f"{key} frames"))
         out[key] = {"scenes": names, "seconds": round(time.perf_counter() - t0, 1), "stats": stats[key]}
     out["rows"] = compare(stats["tune"], stats["bench"])
     return out
@@ -142,6 +165,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--bench", required=True, help="benchmark scenes (e.g. benchmark)")
     ap.add_argument("--max-frames", type=int, default=None, help="frames per scene, drawn uniformly (default: all)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the frame sample and the detector's rng")
+    ap.add_argument("--clustered", action="store_true",
+                    help="standard errors over scenes (each scene calibrated alone, pooled) instead of over frames")
     ap.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     return ap.parse_args(argv)
 
@@ -159,7 +184,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(res))
     else:
         print(f"detector {res['detector']}" + "".join(f", {k}={v}" for k, v in res["detector_options"].items())
-              + f", max frames per scene {res['max_frames'] or 'all'}, seed {res['seed']} "
+              + f", max frames per scene {res['max_frames'] or 'all'}, seed {res['seed']}"
+              + (", SE clustered by scene" if args.clustered else ", SE over frames") + " "
               f"(tune {res['tune']['seconds']}s, bench {res['bench']['seconds']}s)")
         print(markdown(res["rows"], res["tune"]["scenes"], res["bench"]["scenes"]))
     return 0

@@ -91,3 +91,17 @@ def test_tune_pd_tunes_on_one_family_scene_per_benchmark_scene():
         by_difficulty.setdefault(BENCHMARK[base]["difficulty"], []).append(seed)
     assert all(len(set(s)) == len(s) for s in by_difficulty.values())  # no two alike apartments
     assert tune_pd.QUICK_TUNING_SCENES == "easy-14,medium-24,hard-34"
+
+
+def test_clustered_standard_error_counts_scenes_not_frames():
+    """Two scenes that disagree (0.2 and 0.6 over 100 frames each) pool to 0.4 with a
+    between-scene SE of 0.2 (sqrt(2 · (20 − 40)² + (60 − 40)²) / 200), far above the
+    binomial SE over 200 frames (0.035); scenes that agree give 0."""
+    def scene(p):
+        return {"recall": {"value": p, "se": None, "n": 100}}
+
+    ct = _script()
+    out = ct.clustered_stats([scene(0.2), scene(0.6)])["recall"]
+    assert out["value"] == pytest.approx(0.4) and out["n"] == 200 and out["scenes"] == 2
+    assert out["se"] == pytest.approx(math.sqrt(2 * (20 ** 2 + 20 ** 2)) / 200)
+    assert ct.clustered_stats([scene(0.3), scene(0.3)])["recall"]["se"] == pytest.approx(0.0)
