@@ -9,8 +9,9 @@ Each cell is one setting of PD (``termination.*`` options) run with the PD prese
 * scores: ``false`` / ``true`` (weigh a detection by its score's likelihood ratio);
 * repeats: ``independent`` (the plain product of views) / ``sticky`` / ``lookalike``;
 * classes: ``pooled`` / ``class`` / ``shrunk`` (which calibration a class uses);
-* exit: ``posterior`` (mass ≥ ``confidence``) / ``tau`` (the paper's c/k);
-* deadline: ``0`` (none: failure at the move limit, as in the paper) / ``150``.
+* deadline: ``0`` (none: failure at the move limit, as in the paper) / ``150``;
+* exit: ``posterior`` (mass ≥ ``confidence``) / ``tau`` (the paper's c/k), at the plain
+  cell only (``AT_BASE``: τ on a calibrated posterior is a first-detection exit).
 
 The first level of each axis is the plain reading of the paper (docs/method.md §1).
 Prints, as markdown: per cell and method N, SR ± SE, the paired SR difference against the
@@ -38,18 +39,24 @@ AXES: dict[str, tuple[str, ...]] = {
     "scores": ("false", "true"),
     "repeats": ("independent", "sticky", "lookalike"),
     "classes": ("pooled", "class", "shrunk"),
-    "exit": ("posterior", "tau"),
     "deadline": ("0", "150"),
+    "exit": ("posterior", "tau"),
 }
+#: axes varied at the plain cell only, not crossed with the others (``exit=tau`` on a
+#: calibrated posterior exits at almost any first detection: docs/method.md §1)
+AT_BASE = ("exit",)
 REFERENCE_CELL = "reference"
 
 
 def cells(axes: dict[str, tuple[str, ...]] = AXES) -> list[dict[str, str]]:
-    """Every setting of the factorial: the paper's rule (its own exit and deadline levels)
-    and every combination of the derived model's axes."""
+    """Every setting of the factorial: the paper's rule (its own exit; each deadline level),
+    every combination of the derived model's crossed axes, and each :data:`AT_BASE` level
+    at the plain cell."""
     out = [{"model": "paper", "deadline": d} for d in axes.get("deadline", ("0",))]
-    names = list(axes)
-    out += [{"model": "derived", **dict(zip(names, combo))} for combo in itertools.product(*axes.values())]
+    crossed = {k: v for k, v in axes.items() if k not in AT_BASE}
+    base = {k: v[0] for k, v in axes.items()}
+    out += [{"model": "derived", **base, **dict(zip(crossed, combo))} for combo in itertools.product(*crossed.values())]
+    out += [{"model": "derived", **base, name: level} for name in AT_BASE if name in axes for level in axes[name][1:]]
     return out
 
 
@@ -161,7 +168,7 @@ def table(records: list[dict], reference: str, axes: dict[str, tuple[str, ...]] 
         lines.append(f"| {cell} | {method} | {len(xs)} | {sr:.3f} ± {sr_se:.3f} | {diff:+.3f} ± {se:.3f} | "
                      + " | ".join(f"{100 * e[k] / len(xs):.1f}" for k in ("localisation", "docking", "other")) + " |")
         additions = sum(f"{a}={lv[0]}" not in cell.split(",") for a, lv in axes.items())
-        if (sr, -additions) > best.get(method, (-1.0, 0, ""))[:2]:  # a tie goes to the plainer cell
+        if len(xs) >= len(ref) and (sr, -additions) > best.get(method, (-1.0, 0, ""))[:2]:  # a tie goes to the plainer cell
             best[method] = (sr, -additions, cell)
     lines += ["", main_effects(succ, axes), ""]
     for method, (sr, _, cell) in sorted(best.items()):
@@ -209,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenes", default=TUNING_SCENES)
     ap.add_argument("--methods", default="pomp-pd,pomp-be-pd")
     ap.add_argument("--reference", default="pomp")
-    ap.add_argument("--episodes", type=int, default=15, help="episodes per scene (episode_pairs of the seed)")
+    ap.add_argument("--episodes", type=int, default=6, help="episodes per scene (episode_pairs of the seed)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("-j", "--workers", type=int, default=2)
     ap.add_argument("--out", required=True, help="folder for records.jsonl and table.md (resumable)")
