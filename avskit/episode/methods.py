@@ -11,6 +11,11 @@ probabilistic docking with a POMCP that simulates the calibrated detector
 (``belief.particles=posterior``) and PD's look-alike model (``termination.repeats=lookalike``).
 A preset's options are defaults: an option given on the command line wins.
 
+``pomp-be-pd-literal`` is POMP-BE-PD with PD's F1 rule as the paper prints it
+(``termination.model=paper``: exit at τ = c/k, no deadline), for comparison: the rule
+exits at almost any first detection (docs/method.md §1), so ``pomp-be-pd`` runs the
+plainest reading of the paper that works instead.
+
 ``frontier`` is the nearest-frontier baseline of ``--map unknown`` (Yamauchi 1997, the
 ``frontier`` planner) with POMP-BE-PD's termination (PD) and docking (docs/method.md §3).
 """
@@ -64,6 +69,8 @@ PRESETS: dict[str, MethodSpec] = {
                              (("planner", "observation", "calibrated"), ("belief", "particles", "posterior"),
                               ("termination", "repeats", "lookalike"))),
     "frontier": MethodSpec("frontier", "explore", "prob", "prob", "frontier"),
+    "pomp-be-pd-literal": MethodSpec("pomp-be-pd-literal", "explore", "prob", "prob", "pomcp",
+                                     (("termination", "model", "paper"), ("termination", "deadline", "0"))),
 }
 DEFAULT_METHOD = "pomp-be-pd"
 

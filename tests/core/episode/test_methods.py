@@ -18,6 +18,7 @@ TABLE = {
     "random": ("standard", "detection", "visual", "random"),
     "pomp-da-pd": ("standard", "prob", "prob", "pomcp"),  # avskit's extension (preset options below)
     "frontier": ("explore", "prob", "prob", "frontier"),  # the --map unknown baseline (docs/method.md §3)
+    "pomp-be-pd-literal": ("explore", "prob", "prob", "pomcp"),  # PD's F1 rule as printed (preset options)
 }
 
 
@@ -32,7 +33,9 @@ def test_presets_are_the_papers_rows():
         assert spec.label == name and slots(spec) == row, name
     assert DEFAULT_METHOD == "pomp-be-pd" and resolve_method(DEFAULT_METHOD) is PRESETS["pomp-be-pd"]
     assert set(PRESET_SLOTS) == {f.name for f in dataclasses.fields(MethodSpec)} - {"label", "options"}
-    assert all(not PRESETS[m].options for m in TABLE if m != "pomp-da-pd")  # the paper's rows: defaults only
+    # the paper's rows: the components' defaults only
+    assert all(not PRESETS[m].options for m in TABLE if m not in ("pomp-da-pd", "pomp-be-pd-literal"))
+    assert PRESETS["pomp-be-pd-literal"].preset_options() == {"termination": {"model": "paper", "deadline": "0"}}
 
 
 def test_the_detector_aware_preset_sets_its_options_and_the_user_wins():
