@@ -34,7 +34,7 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(..., "--out", help="Output directory (episodes.jsonl, run.json, summary.md/.csv)."),
         scenes: str = typer.Option("benchmark", "--scenes", help=SCENES_HELP),
         methods: str = typer.Option(DEFAULT_METHODS, "--methods",
-                                    help="Comma list of presets (pomp, pomp-be, pomp-pd, pomp-be-pd, random, pomp-da-pd, frontier, pomp-be-pd-literal) or "
+                                    help="Comma list of presets (pomp, pomp-be, pomp-pd, pomp-be-pd, random, pomp-da-pd, avskit-pd, frontier, pomp-be-pd-literal) or "
                                          "mixes belief+termination+docking[+planner]."),
         detector: str = typer.Option("gt", "--detector", help="Detector for every method (gt, sim, ...)."),
         opt: List[str] = typer.Option([], "--opt", "-o",

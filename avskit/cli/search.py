@@ -70,7 +70,7 @@ def search(
     dataset_root: Optional[str] = typer.Option(None, help="AVD dataset root (folder of scene folders)."),
     target: Optional[str] = typer.Option(None, help="Target instance id or name (default: sampled per episode)."),
     start: Optional[str] = typer.Option(None, help="Start pose index or image name (default: sampled AVDB-style start)."),
-    method: str = typer.Option("pomp-be-pd", help="Preset (pomp, pomp-be, pomp-pd, pomp-be-pd, random, pomp-da-pd, frontier, pomp-be-pd-literal) or mix belief+termination+docking."),
+    method: str = typer.Option("pomp-be-pd", help="Preset (pomp, pomp-be, pomp-pd, pomp-be-pd, random, pomp-da-pd, avskit-pd, frontier, pomp-be-pd-literal) or mix belief+termination+docking."),
     belief: Optional[str] = typer.Option(None, help="Belief updater (overrides the preset)."),
     detector: str = typer.Option("gt", help="Detector."),
     termination: Optional[str] = typer.Option(None, help="Termination rule (overrides the preset)."),

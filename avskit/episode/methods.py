@@ -16,6 +16,11 @@ A preset's options are defaults: an option given on the command line wins.
 exits at almost any first detection (docs/method.md §1), so ``pomp-be-pd`` runs the
 plainest reading of the paper that works instead.
 
+``avskit-pd`` is avskit's own PD preset, not the paper's: POMP-PD with the three additions
+that won on the tuning scenes with ``sim`` but not with the shipped ``tdid`` (the
+factorial of docs/reproduction.md): score weighting, ``sticky`` repeats and per-class
+calibration shrunk toward the pooled one.
+
 ``frontier`` is the nearest-frontier baseline of ``--map unknown`` (Yamauchi 1997, the
 ``frontier`` planner) with POMP-BE-PD's termination (PD) and docking (docs/method.md §3).
 """
@@ -67,7 +72,11 @@ PRESETS: dict[str, MethodSpec] = {
     "random": MethodSpec("random", "standard", "detection", "visual", "random"),
     "pomp-da-pd": MethodSpec("pomp-da-pd", "standard", "prob", "prob", "pomcp",
                              (("planner", "observation", "calibrated"), ("belief", "particles", "posterior"),
-                              ("termination", "repeats", "lookalike"))),
+                              ("termination", "repeats", "lookalike"), ("termination", "scores", "true"),
+                              ("termination", "classes", "class"))),
+    "avskit-pd": MethodSpec("avskit-pd", "standard", "prob", "prob", "pomcp",
+                            (("termination", "scores", "true"), ("termination", "repeats", "sticky"),
+                             ("termination", "classes", "shrunk"))),
     "frontier": MethodSpec("frontier", "explore", "prob", "prob", "frontier"),
     "pomp-be-pd-literal": MethodSpec("pomp-be-pd-literal", "explore", "prob", "prob", "pomcp",
                                      (("termination", "model", "paper"), ("termination", "deadline", "0"))),

@@ -19,6 +19,7 @@ TABLE = {
     "pomp-da-pd": ("standard", "prob", "prob", "pomcp"),  # avskit's extension (preset options below)
     "frontier": ("explore", "prob", "prob", "frontier"),  # the --map unknown baseline (docs/method.md §3)
     "pomp-be-pd-literal": ("explore", "prob", "prob", "pomcp"),  # PD's F1 rule as printed (preset options)
+    "avskit-pd": ("standard", "prob", "prob", "pomcp"),  # avskit's own PD additions (preset options)
 }
 
 
@@ -34,7 +35,7 @@ def test_presets_are_the_papers_rows():
     assert DEFAULT_METHOD == "pomp-be-pd" and resolve_method(DEFAULT_METHOD) is PRESETS["pomp-be-pd"]
     assert set(PRESET_SLOTS) == {f.name for f in dataclasses.fields(MethodSpec)} - {"label", "options"}
     # the paper's rows: the components' defaults only
-    assert all(not PRESETS[m].options for m in TABLE if m not in ("pomp-da-pd", "pomp-be-pd-literal"))
+    assert all(not PRESETS[m].options for m in TABLE if m not in ("pomp-da-pd", "pomp-be-pd-literal", "avskit-pd"))
     assert PRESETS["pomp-be-pd-literal"].preset_options() == {"termination": {"model": "paper", "deadline": "0"}}
 
 
@@ -43,7 +44,7 @@ def test_the_detector_aware_preset_sets_its_options_and_the_user_wins():
 
     da = PRESETS["pomp-da-pd"]
     assert da.preset_options() == {"planner": {"observation": "calibrated"}, "belief": {"particles": "posterior"},
-                                   "termination": {"repeats": "lookalike"}}
+                                   "termination": {"repeats": "lookalike", "scores": "true", "classes": "class"}}
     _, comps = build_components("pomp-da-pd")
     assert comps.planner.options.observation == "calibrated" and comps.belief.options.particles == "posterior"
     assert comps.termination.options.repeats == "lookalike"

@@ -254,7 +254,7 @@ def test_score_likelihood_ratio_scales_the_true_detection_term(tiny_scene, tmp_p
     pose = 0
     fov = tiny_scene.L[pose]
     m = int(np.flatnonzero(fov)[0])
-    weak, strong = (make_pd(tiny_scene, calibration=f, confidence=1.0) for _ in range(2))
+    weak, strong = (make_pd(tiny_scene, calibration=f, confidence=1.0, scores="true") for _ in range(2))
     plain = make_pd(tiny_scene, calibration=f, confidence=1.0, scores="false")
     hi = Observation(pose, (Detection((0, 0, 5, 5), 0.999, 1, tuple(tiny_scene.locations[m]), m),), fov)
     lo = Observation(pose, (Detection((0, 0, 5, 5), 0.92, 1, tuple(tiny_scene.locations[m]), m),), fov)

@@ -48,7 +48,7 @@ def test_a_repeat_spreads_rho_over_the_places_near_the_landing_place_in_view(tmp
     fov = scene.L[pose]
     F = np.flatnonzero(fov)
     cal = calib(tmp_path, recall=0.5, fp_rate=0.05, fp_repeat={"radius": 0.5, "pairs": 10, "repeat": 0.4})
-    pd = make_pd(scene, calibration=cal, confidence=1.0, in_view="product")
+    pd = make_pd(scene, calibration=cal, confidence=1.0, in_view="product", repeats="sticky")
     m = int(F[np.argmax((pd.repeat_near[F] & fov).sum(axis=1))])  # the fullest neighbourhood in view
     pd.update(det_at(scene, pose, m))
     n_near = int((pd.repeat_near[m] & fov).sum())
@@ -58,7 +58,7 @@ def test_a_repeat_spreads_rho_over_the_places_near_the_landing_place_in_view(tmp
     # never below the independent f/|F|: with a tiny ρ the repeat is an ordinary false positive
     low = make_pd(scene, calibration=calib(tmp_path, recall=0.5, fp_rate=0.5, name="low.json",
                                            fp_repeat={"radius": 0.5, "pairs": 10, "repeat": 0.01}),
-                  confidence=1.0, in_view="product")
+                  confidence=1.0, in_view="product", repeats="sticky")
     low.update(det_at(scene, pose, m))
     assert low._derived_likelihood(det_at(scene, pose, m))[~fov][0] == pytest.approx(0.5 / len(F))
 
