@@ -14,6 +14,9 @@ two the other way):
 * BE lowers APL (moves, over episodes both methods solved)
 * POMP-BE-PD is best: SR(POMP-BE-PD) − SR(best other) ≥ 0
 
+The PD claims are checked for avskit's own PD presets too (``avskit-pd``, ``pomp-da-pd``)
+where the folder has them.
+
 Markdown on stdout (docs/reproduction.md embeds it).
 """
 from __future__ import annotations
@@ -22,6 +25,10 @@ import json
 import math
 import sys
 from pathlib import Path
+
+
+#: avskit's own PD presets (not the paper's): their PD claims are checked too when a run has them
+OWN_PD = ("avskit-pd", "pomp-da-pd")
 
 
 def load(folder: Path) -> dict[str, dict[tuple, dict]]:
@@ -89,6 +96,9 @@ def claims(folder: Path) -> list[str]:
     row("PD raises SR", "pomp", "pomp-pd", success, +1)
     row("PD raises SR (with BE)", "pomp-be", "pomp-be-pd", success, +1)
     row("PD cuts localisation errors", "pomp", "pomp-pd", loc_error, -1)
+    for own in (m for m in OWN_PD if m in data):  # avskit's own PD presets, where the run has them
+        row(f"PD raises SR ({own}, not the paper's)", "pomp", own, success, +1)
+        row(f"PD cuts localisation errors ({own})", "pomp", own, loc_error, -1)
     row("BE raises SR", "pomp", "pomp-be", success, +1)
     row("BE raises SR (with PD)", "pomp-pd", "pomp-be-pd", success, +1)
     both = {}
