@@ -120,17 +120,22 @@ def load(folders: list[str]) -> list[dict]:
     from avskit.results.tables import load_records
 
     records = []
-    for f in folders:
+    for spec in folders:
+        label, _, f = spec.rpartition("=") if "=" in spec else ("", "", spec)
         path = Path(f) / EPISODES_FILE
         if not path.is_file():
             raise SystemExit(f"error: {f} is not an 'avskit eval' results folder (no {EPISODES_FILE})")
-        records += load_records(path)
+        recs = load_records(path)
+        if label:  # LABEL=FOLDER: the folder's methods are named "method (LABEL)"
+            recs = [{**r, "method": f"{r['method']} ({label})"} for r in recs]
+        records += recs
     return records
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("folders", nargs="+", help="avskit eval results folders")
+    ap.add_argument("folders", nargs="+", help="avskit eval results folders, or LABEL=FOLDER (methods named "
+                    "'method (LABEL)', to tell detectors apart)")
     ap.add_argument("--bins", default=",".join(f"{b:g}" for b in DEFAULT_BINS),
                     help="increasing bin edges in [0, 1]")
     ap.add_argument("--png", default=None, help="write the reliability diagram here")

@@ -83,3 +83,9 @@ def test_the_diagram_is_written(folder, tmp_path):
     png = tmp_path / "rel.png"
     assert script().main([str(folder), "--png", str(png)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+
+
+def test_a_labelled_folder_names_its_methods_apart(folder):
+    mod = script()
+    rel = mod.reliability(mod.exits(mod.load([f"tdid={folder}", str(folder)])), [0, 0.5, 1])
+    assert any(m.endswith(" (tdid)") for m in rel) and any("(" not in m for m in rel)
