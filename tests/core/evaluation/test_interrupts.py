@@ -27,21 +27,27 @@ def _children(pid: int) -> list[int]:
         pytest.skip("needs Linux /proc")
 
 
+def _ctrl_c(proc, ready, after_s: float = 0.0) -> str:
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) ``after_s`` after
+    ``ready()`` holds; the run's stderr. The group is killed if it outlives the test."""
+    try:
+        er.wait_for(ready, proc)
+        time.sleep(after_s)
+        os.killpg(proc.pid, signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    return err.decode().strip()
+
+
 @pytest.mark.parametrize("after_s", [pytest.param(0.3, marks=pytest.mark.heavy), pytest.param(0.7, marks=pytest.mark.heavy),
                                      pytest.param(1.1, marks=pytest.mark.heavy)])
 def test_sigint_during_pool_start_up(tmp_path, after_s):
     """Ctrl-C while the spawned workers still import (they printed KeyboardInterrupt tracebacks)."""
     out = tmp_path / "o"
     proc = er.spawn(out, "--detector-opt", "delay=0.01", "--workers", "2")
-    try:
-        er.wait_for(lambda: len(_children(proc.pid)) >= 2, proc)  # the pool's processes exist
-        time.sleep(after_s)
-        os.killpg(proc.pid, signal.SIGINT)  # like Ctrl-C in a terminal: the whole process group
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-    err = err.decode().strip()
+    err = _ctrl_c(proc, lambda: len(_children(proc.pid)) >= 2, after_s)  # once the pool's processes exist
     assert proc.returncode == 130, err
     assert "Traceback" not in err and len(err.splitlines()) == 1 and "interrupted" in err, err
     run = json.loads((out / "run.json").read_text())["runs"][-1]
@@ -53,14 +59,7 @@ def test_sigint_right_after_the_last_episode(tmp_path):
     ep = out / "episodes.jsonl"
     total = 2 * 2 * 2
     proc = er.spawn(out, "--workers", "1", "--max-episodes", "2", "--plots")
-    try:
-        er.wait_for(lambda: er.count_lines(ep) >= total, proc)
-        os.killpg(proc.pid, signal.SIGINT)  # while run.json is finalised or the report written
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-    err = err.decode().strip()
+    err = _ctrl_c(proc, lambda: er.count_lines(ep) >= total)  # while run.json is finalised or the report written
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "interrupted" in err.splitlines()[-1], err
     assert "summary written" in err.splitlines()[-1], err

@@ -10,33 +10,19 @@ import time
 
 import pytest
 
-from avskit_scenes.synthetic import source as synthetic
 from avskit_scenes.synthetic.layout import layout_to_dict
 from avskit_scenes.synthetic.source import SyntheticSource
+from synthetic_cache import tiny_benchmark
 
 NAME = "syn_tiny_1"
-TINY = dict(difficulty="easy", seed=5, number=950, k_paper=10, expect=(None, None, None),
-            params=dict(room_w=(2.8, 3.0), room_h=(2.8, 3.0), n_objects=5, max_positions=20,
-                        low_per_room=(1, 2), tall_per_room=(1, 1), low_area=0.0))
 
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     """The tiny scene generated once into a private cache: (its folder, its layout as a dict)."""
-    old = os.environ.get("AVSKIT_CACHE")
-    os.environ["AVSKIT_CACHE"] = str(tmp_path_factory.mktemp("avskit-cache"))
-    synthetic.BENCHMARK[NAME] = TINY
-    SyntheticSource._memo.clear()
-    try:
+    with tiny_benchmark(NAME, tmp_path_factory.mktemp("avskit-cache")):
         scene = SyntheticSource().load(NAME)
         yield SyntheticSource().scene_dir(NAME), layout_to_dict(scene.meta["layout"])
-    finally:
-        synthetic.BENCHMARK.pop(NAME, None)
-        SyntheticSource._memo.clear()
-        if old is None:
-            os.environ.pop("AVSKIT_CACHE", None)
-        else:
-            os.environ["AVSKIT_CACHE"] = old
 
 
 def _reload():

@@ -2,7 +2,6 @@
 another generator seed (tuning scenes whose statistics are the benchmark's)."""
 from __future__ import annotations
 
-import os
 
 import pytest
 from typer.testing import CliRunner
@@ -11,12 +10,10 @@ from avskit.cli import app
 from avskit.errors import SceneError
 from avskit_scenes.synthetic import source as synthetic
 from avskit_scenes.synthetic.layout import layout_to_dict
+from synthetic_cache import tiny_benchmark
 from avskit_scenes.synthetic.source import BENCHMARK, BENCHMARK_IMAGE_SIZE, SyntheticSource, scene_key, scene_spec
 
 TINY_BASE = "syn_tiny_1"
-TINY = dict(difficulty="easy", seed=5, number=950, k_paper=10, expect=(None, None, None),
-            params=dict(room_w=(2.8, 3.0), room_h=(2.8, 3.0), n_objects=5, max_positions=20,
-                        low_per_room=(1, 2), tall_per_room=(1, 1), low_area=0.0))
 
 
 def test_a_family_name_is_its_benchmark_scene_with_another_seed():
@@ -54,19 +51,8 @@ def test_the_cli_refuses_a_bad_family_name_in_one_line():
 @pytest.fixture(scope="module")
 def tiny_family(tmp_path_factory):
     """A family scene of a tiny benchmark-style scene, generated into a private cache."""
-    old = os.environ.get("AVSKIT_CACHE")
-    os.environ["AVSKIT_CACHE"] = str(tmp_path_factory.mktemp("avskit-cache"))
-    synthetic.BENCHMARK[TINY_BASE] = TINY
-    SyntheticSource._memo.clear()
-    try:
+    with tiny_benchmark(TINY_BASE, tmp_path_factory.mktemp("avskit-cache")):
         yield SyntheticSource().load(f"{TINY_BASE}-6")
-    finally:
-        synthetic.BENCHMARK.pop(TINY_BASE, None)
-        SyntheticSource._memo.clear()
-        if old is None:
-            os.environ.pop("AVSKIT_CACHE", None)
-        else:
-            os.environ["AVSKIT_CACHE"] = old
 
 
 def test_a_family_scene_is_generated_and_cached_in_avd_format(tiny_family):
