@@ -84,3 +84,19 @@ def test_bad_names_are_one_line_errors_naming_the_presets(name):
     msg = str(e.value)
     assert msg.startswith(f"unknown method {name!r}") and "\n" not in msg
     assert all(p in msg for p in PRESETS) and "belief+termination+docking[+planner]" in msg
+
+
+@pytest.mark.parametrize("preset", ["pomp-pd", "pomp-be-pd"])
+def test_the_papers_pd_presets_run_the_plain_reading(preset):
+    """docs/method.md §1: the derived per-view likelihood, independent views, pooled
+    calibration, no score weighting, the posterior-mass exit; the 150-move deadline is the
+    one addition the factorial kept (docs/reproduction.md)."""
+    from avskit.api import build_components
+
+    _, comps = build_components(preset)
+    o = comps.termination.options
+    assert (o.model, o.repeats, o.scores, o.classes, o.exit or "posterior", o.deadline, o.revisits) == \
+        ("derived", "independent", False, "pooled", "posterior", 150, "count")
+    _, own = build_components("avskit-pd")
+    assert (own.termination.options.scores, own.termination.options.repeats, own.termination.options.classes) == \
+        (True, "sticky", "shrunk")
