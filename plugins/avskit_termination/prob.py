@@ -19,9 +19,11 @@ The likelihood model (``model``)
   w is taken as (1 − r) f);
 * ``σ`` — spread (m) of a true positive's map point around the target.
 
-Per class (``classes``): the class's own r, f, w where it has enough frames (``class``),
-the pooled ones (``pooled``), or the class's shrunk toward them by ``shrink_frames``
-(``shrunk``; :func:`avskit.detection.model.class_model`).
+Per class (``classes``): the pooled r, f, w for every class (``pooled``, the default),
+the class's own where it has enough frames (``class``), or the class's shrunk toward the
+pooled ones by ``shrink_frames`` (``shrunk``; :func:`avskit.detection.model.class_model`).
+The defaults (pooled, ``repeats=independent``, ``scores=False``) are the paper's plain
+reading; each addition is an option whose factorial is in docs/reproduction.md.
 
 Let F be the candidate locations in view (row ``L[pose]``), |F| their number, and let a
 false positive land uniformly on F. For the hypothesis "target at j":
@@ -49,7 +51,7 @@ again. ``repeats="sticky-both"`` carries the same assumption over to misses: if 
 target is elsewhere, a look-alike that fired before stays silent in a view with
 probability 1 − ρ (a per-neighbourhood event: ρ unspread), so a miss near a place that
 fired is evidence (1 − r)/(1 − ρ) against it rather than 1 − r.
-``repeats="independent"`` is the plain product of per-view likelihoods.
+``repeats="independent"`` (default) is the plain product of per-view likelihoods.
 
 ``repeats="lookalike"`` (avskit's extension, docs/method.md §2) models a look-alike
 instead of discounting it: every place m is either a look-alike (it fires, i.e. a
@@ -64,7 +66,7 @@ detections land on rather than any neighbour within 0.5 m. The per-place fire ra
 false-positive rate per frame, n̄ the mean number of places within 0.5 m, |F̄| the mean
 number of places in view) fixes π q + (1 − π) b = u, with b = ``background`` × u. What was measured and chosen is in ``docs/reproduction.md``.
 
-Scores (``scores=True``). A detection's score carries evidence: the calibration keeps a
+Scores (``scores=True``; off by default). A detection's score carries evidence: the calibration keeps a
 histogram of the scores of true and false positive observations, and the true-detection
 term is multiplied by λ(s) = P(s | true) / P(s | false) (add-one smoothed bins above the
 0.9 cut): P(m, s | j ∈ F) ∝ r_j λ(s) K(m, j) + (1 − r_j) f/|F|. With the shipped TDID a
