@@ -42,7 +42,7 @@ from avskit.interfaces import SLOTS, Detection, Observation
 from avskit.scene import Scene, Target
 from avskit.scene.floor_map import candidate_locations
 from avskit.scene.model import Cell, GridMap
-from avskit.scene.online_map import OnlineMap, OnlineMapParams, _one_thread, visibility_block
+from avskit.scene.online_map import OnlineMap, OnlineMapParams, visibility_into
 
 #: the values of ``--map``
 MAP_MODES = ("known", "unknown")
@@ -216,6 +216,10 @@ class MapSession:
         self._rows_done = np.zeros(n, dtype=bool)
         self._ncol_done = 0
         self._occ_before = np.zeros(self.map.logodds.shape, dtype=bool)
+        #: the scene's distinct pose positions and each pose's index among them (f_L's grouping)
+        self._positions, self._pos_of = np.unique(scene.poses[:, :2], axis=0, return_inverse=True)
+        self._pos_of = self._pos_of.reshape(-1)
+        self._move_cells = self._cells_of_moves()
         self.arrive(start)
         self.refresh()
 
@@ -233,7 +237,8 @@ class MapSession:
         """Known poses: where a move from a known pose lands on a cell the map shows free
         (that cell and the move's midpoint)."""
         sc = self.real
-        free = self.map.free()
+        free = self.map.free().reshape(-1)
+        end_cell, mid_cell = self._move_cells
         while True:
             P = np.flatnonzero(self.known & self._open)
             if P.size == 0:
@@ -245,15 +250,23 @@ class MapSession:
             if not ok.any():
                 return
             pi, ai = np.nonzero(ok)
-            p, q = P[pi], Q[pi, ai]
-            end = sc.poses[q, :2]
-            mid = 0.5 * (sc.poses[p, :2] + end)
-            r1, c1, in1 = self.map.cells_of(end)
-            r2, c2, in2 = self.map.cells_of(mid)
-            good = in1 & in2 & free[r1, c1] & free[r2, c2]
+            e, mid = end_cell[P[pi], ai], mid_cell[P[pi], ai]
+            good = (e >= 0) & (mid >= 0) & free[e] & free[mid]
             if not good.any():
                 return
-            self.known[q[good]] = True
+            self.known[Q[pi, ai][good]] = True
+
+    def _cells_of_moves(self) -> tuple[np.ndarray, np.ndarray]:
+        """(n, A) flat map cells of where each move lands and of its midpoint (−1: outside the window)."""
+        sc, m = self.real, self.map
+        nxt = np.clip(sc.next_pose, 0, None)
+        end = sc.poses[nxt, :2]
+        mid = 0.5 * (sc.poses[:, None, :2] + end)
+        out = []
+        for xy in (end, mid):
+            r, c, inside = m.cells_of(xy.reshape(-1, 2))
+            out.append(np.where(inside, r * m.acc.W + c, -1).reshape(nxt.shape))
+        return out[0], out[1]
 
     # -- the partial scene -------------------------------------------------------------
     def refresh(self) -> bool:
@@ -272,8 +285,10 @@ class MapSession:
         if real_locs.shape[0] + front.shape[0] == 0:  # nothing to search yet: a place no pose sees
             front = sc.poses[np.flatnonzero(self.visited)[:1], :2].copy()
         copies = range(1, 1 + max(1, int(self.params.frontier_copies)))
-        cols = np.array([self._column(xy, 0) for xy in real_locs] + [self._column(xy, c) for xy in front
-                                                                     for c in copies], dtype=np.int64)
+        cols = np.concatenate([self._columns(real_locs, 0)] + [self._columns(front, c) for c in copies])
+        if len(copies) > 1:  # per frontier bin its copies side by side
+            nr, nf = real_locs.shape[0], front.shape[0]
+            cols[nr:] = cols[nr:].reshape(len(copies), nf).T.reshape(-1)
         changed = self._update_visibility(new_known)
         if self.view is not None and not changed and not new_known.any() and np.array_equal(cols, self._view_cols):
             return False
@@ -283,14 +298,18 @@ class MapSession:
         self.rebuilds += 1
         return True
 
-    def _column(self, xy, kind: int) -> int:
-        """The stable column of a location (its cell and kind) in the visibility store."""
-        key = (int(np.floor(xy[0] / self.map.res + 0.5)), int(np.floor(xy[1] / self.map.res + 0.5)), kind)
-        col = self._cols.get(key)
-        if col is None:
-            col = self._cols[key] = len(self._col_xy)
-            self._col_xy.append((float(xy[0]), float(xy[1])))
-        return col
+    def _columns(self, xy: np.ndarray, kind: int) -> np.ndarray:
+        """The stable columns of locations (by cell and kind) in the visibility store, new ones appended."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        keys = np.floor(xy / self.map.res + 0.5).astype(np.int64)
+        out = np.empty(xy.shape[0], np.int64)
+        for i, (kx, ky) in enumerate(keys.tolist()):
+            col = self._cols.get((kx, ky, kind))
+            if col is None:
+                col = self._cols[(kx, ky, kind)] = len(self._col_xy)
+                self._col_xy.append((float(xy[i, 0]), float(xy[i, 1])))
+            out[i] = col
+        return out
 
     def _update_visibility(self, new_known: np.ndarray) -> bool:
         """Bring the stored visibility (known poses × every location column ever) up to date:
@@ -311,20 +330,15 @@ class MapSession:
         rows_old = np.flatnonzero(self._rows_done)
         did = False
 
-        def block(rows, cols) -> bool:
-            if not (rows.size and cols.size):
-                return False
+        def block(rows, cols, changed=None) -> bool:
             self.pairs_computed += rows.size * cols.size
-            with _one_thread():  # small blocks: a parallel region costs more than it saves
-                new = visibility_block(occ_grid, sc.poses[rows], xy[cols])
-            ix = np.ix_(rows, cols)
-            if np.array_equal(self._Lstore[ix], new):
-                return False
-            self._Lstore[ix] = new
-            return True
+            return visibility_into(self._Lstore, occ_grid, sc.poses, rows, self._pos_of, self._positions, xy, cols,
+                                   changed)
 
-        # pairs that a changed occlusion cell may cut or open: both ends within range of it
-        flip = np.argwhere(occ != self._occ_before)
+        # pairs that a changed occlusion cell may cut or open: both ends within range of it,
+        # and (in the kernel) the cell inside the segment's cell box
+        changed = occ != self._occ_before
+        flip = np.argwhere(changed)
         if flip.size and rows_old.size and self._ncol_done:
             cw = np.stack([m.origin[0] + (flip[:, 1] + 0.5) * m.res, m.origin[1] + (flip[:, 0] + 0.5) * m.res], -1)
             reach = VisibilityParams.max_range + m.res
@@ -333,7 +347,7 @@ class MapSession:
             rows = rows_old[np.all((pxy >= lo) & (pxy <= hi), axis=1)]
             cxy = xy[:self._ncol_done]
             cols = np.flatnonzero(np.all((cxy >= lo) & (cxy <= hi), axis=1))
-            did = block(rows, cols)
+            did = block(rows, cols, changed)
         self._occ_before = occ
         if ncol > self._ncol_done and rows_old.size:
             block(rows_old, np.arange(self._ncol_done, ncol))
@@ -347,26 +361,28 @@ class MapSession:
         return did
 
     def _build(self, grid, cols: np.ndarray, n_real: int) -> Scene:
-        sc = self.real
+        sc, v = self.real, self.view
         n, k = sc.n, cols.size
         known = self.known
-        poses = np.tile(np.array([FAR, FAR, 0.0]), (n, 1))
-        poses[known] = sc.poses[known]
-        nxt = sc.next_pose
-        tgt_known = known[np.clip(nxt, 0, None)]
-        next_pose = np.where(known[:, None] & (nxt >= 0) & tgt_known, nxt, -1).astype(np.int32)
-        L = self._Lstore[:, cols]
-        L[~known] = False
+        if v is not None and np.array_equal(v.meta["known_poses"], known):  # the same poses: the same arrays
+            poses, next_pose, known_poses, gt_boxes = v.poses, v.next_pose, v.meta["known_poses"], v.gt_boxes
+        else:
+            poses = np.tile(np.array([FAR, FAR, 0.0]), (n, 1))
+            poses[known] = sc.poses[known]
+            nxt = sc.next_pose
+            tgt_known = known[np.clip(nxt, 0, None)]
+            next_pose = np.where(known[:, None] & (nxt >= 0) & tgt_known, nxt, -1).astype(np.int32)
+            known_poses, gt_boxes = known.copy(), [np.zeros((0, 6), np.int64)] * n
+        L = self._Lstore[:, cols]  # rows of unknown poses are never computed: all False
         locs = np.asarray(self._col_xy, dtype=float)[cols]
         frontier = np.zeros(k, dtype=bool)
         frontier[n_real:] = True
-        empty = np.zeros((0, 6), np.int64)
         return Scene(name=sc.name, poses=poses, next_pose=next_pose, grid=grid, locations=locs, L=L,
-                     camera=sc.camera, targets={}, gt_boxes=[empty] * n, image_names=None,
+                     camera=sc.camera, targets={}, gt_boxes=gt_boxes, image_names=None,
                      frames=ObservedFrames(sc.frames, self.visited), actions=sc.actions,
                      difficulty=sc.difficulty, source=sc.source,
                      meta={"map": "unknown", "frontier": frontier, "n_real_locations": int(n_real),
-                           "known_poses": known.copy()})
+                           "known_poses": known_poses})
 
     # -- observations in the current view ----------------------------------------------
     def express(self, raw: RawObservation) -> Observation:

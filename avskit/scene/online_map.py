@@ -4,7 +4,7 @@ An :class:`OnlineMap` holds, on a world-aligned grid around the start (``extent`
 each way, cells of :attr:`FloorMapParams.resolution`):
 
 * **occupancy** in log-odds: every ``stride``-th depth pixel of an observed frame is
-  back-projected (:func:`avskit.scene.floor_map.points_from_depth`) and the 2D ray from
+  back-projected (as :func:`avskit.scene.floor_map.points_from_depth` does) and the 2D ray from
   the camera to its floor cell is traversed: the cells it crosses get ``log_free``, the
   cell it ends in ``log_occ`` if the point lies in the obstacle band
   [``obstacle_zmin``, ``obstacle_zmax``] (furniture, walls), ``log_free`` if it is floor.
@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from avskit.scene.floor_map import FloorMapParams, _Accumulator, points_from_depth
+from avskit.scene.floor_map import FloorMapParams, _Accumulator
 from avskit.scene.model import Camera, Cell, GridMap
 
 
@@ -60,62 +60,6 @@ class OnlineMapParams:
     approach_distance: float = 1.0
 
 
-_RAY_KERNEL = None
-
-
-def _ray_kernel():
-    """numba: one frame's per-cell marks (1 = a ray passed, 2 = an obstacle point ended)."""
-    global _RAY_KERNEL
-    if _RAY_KERNEL is not None:
-        return _RAY_KERNEL
-    import numba as nb
-
-    @nb.njit(cache=True, nogil=True)
-    def mark_rays(marks, cx, cy, ex, ey, hit):  # pragma: no cover - compiled
-        H, W = marks.shape
-        for i in range(ex.shape[0]):
-            px, py = cx, cy
-            qx, qy = ex[i], ey[i]
-            x, y = int(math.floor(px)), int(math.floor(py))
-            tx, ty = int(math.floor(qx)), int(math.floor(qy))
-            dx, dy = qx - px, qy - py
-            sx = 1 if dx > 0 else -1
-            sy = 1 if dy > 0 else -1
-            if dx != 0.0:
-                tdx = abs(1.0 / dx)
-                tmx = ((x + 1 - px) if dx > 0 else (px - x)) * tdx
-            else:
-                tdx = 1e30
-                tmx = 1e30
-            if dy != 0.0:
-                tdy = abs(1.0 / dy)
-                tmy = ((y + 1 - py) if dy > 0 else (py - y)) * tdy
-            else:
-                tdy = 1e30
-                tmy = 1e30
-            n = abs(tx - x) + abs(ty - y)
-            for _ in range(n + 1):
-                if x == tx and y == ty:
-                    break
-                if 0 <= x < W and 0 <= y < H and marks[y, x] == 0:
-                    marks[y, x] = 1
-                if tmx < tmy:
-                    x += sx
-                    tmx += tdx
-                else:
-                    y += sy
-                    tmy += tdy
-            if 0 <= tx < W and 0 <= ty < H:
-                if hit[i]:
-                    marks[ty, tx] = 2
-                elif marks[ty, tx] == 0:
-                    marks[ty, tx] = 1
-        return marks
-
-    _RAY_KERNEL = mark_rays
-    return _RAY_KERNEL
-
-
 class OnlineMap:
     """Occupancy, floor-map cells and frontiers from the depth frames fed to :meth:`integrate`."""
 
@@ -131,31 +75,33 @@ class OnlineMap:
         self.frames = 0
         self._foot: dict[str, np.ndarray] = {}
         self._foot_keys: dict[str, set] = {}
+        self._marks: np.ndarray | None = None  # the integration kernel's scratch
+        self._touched: np.ndarray | None = None
 
     # -- integration -------------------------------------------------------------------
     def integrate(self, depth_mm: np.ndarray, pose) -> None:
         """Add one depth frame seen from ``pose`` (x, y, θ)."""
+        from avskit.scene.map_kernels import integrate
+
         p, f = self.p, self.p.floor
+        depth = np.ascontiguousarray(depth_mm)
+        h, w = depth.shape[:2]
+        cam = self.camera if (self.camera.width, self.camera.height) == (w, h) else self.camera.scaled(w, h)
         pose = np.asarray(pose, dtype=float)
-        pts = points_from_depth(np.asarray(depth_mm), self.camera, pose, f.stride, f.max_depth)
-        self.acc.add(pts)
+        th = pose[..., 2]
+        if self._marks is None:
+            self._marks = np.zeros(self.logodds.shape, dtype=np.uint8)
+            self._touched = np.zeros((self.logodds.size, 2), dtype=np.int32)
+        acc = self.acc
+        integrate(depth, int(f.stride), float(f.max_depth * 1000.0),
+                  np.array([cam.fx, cam.fy, cam.cx, cam.cy, cam.mount_height], dtype=np.float64),
+                  np.array([pose[0], pose[1], np.cos(th), np.sin(th)], dtype=np.float64),
+                  np.array([self.res, acc.i0[0], acc.i0[1], self.origin[0], self.origin[1]], dtype=np.float64),
+                  np.array([f.occlusion_zmin, f.occlusion_zmax, f.support_zmin, p.obstacle_zmin, p.obstacle_zmax]),
+                  acc.seen.reshape(acc.H, acc.W), acc.band.reshape(acc.H, acc.W), acc.sup.reshape(acc.H, acc.W),
+                  self.logodds, self._marks, self._touched, np.float32(p.log_free), np.float32(p.log_occ),
+                  np.float32(p.log_clamp))
         self.frames += 1
-        keep = pts[:, 2] <= p.obstacle_zmax
-        pts = pts[keep]
-        if pts.shape[0] == 0:
-            return
-        hit = pts[:, 2] >= p.obstacle_zmin
-        ex = (pts[:, 0] - self.origin[0]) / self.res
-        ey = (pts[:, 1] - self.origin[1]) / self.res
-        cx = (pose[0] - self.origin[0]) / self.res
-        cy = (pose[1] - self.origin[1]) / self.res
-        marks = np.zeros(self.logodds.shape, dtype=np.uint8)
-        _ray_kernel()(marks, float(cx), float(cy), np.ascontiguousarray(ex), np.ascontiguousarray(ey),
-                      np.ascontiguousarray(hit))
-        lo = self.logodds
-        lo[marks == 1] += p.log_free
-        lo[marks == 2] += p.log_occ
-        np.clip(lo, -p.log_clamp, p.log_clamp, out=lo)
 
     # -- queries -----------------------------------------------------------------------
     def cells_of(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -279,15 +225,14 @@ class OnlineMap:
         gc = rc[:, 1] + int(self.acc.i0[0])
         key = (gr // b) * 1_000_003 + (gc // b)
         order = np.argsort(key, kind="stable")
-        key, rc = key[order], rc[order]
+        key, rc = key[order], rc[order].astype(float)
         starts = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
-        ends = np.r_[starts[1:], key.size]
-        out = np.empty((starts.size, 2))
-        for i, (s, e) in enumerate(zip(starts, ends)):
-            cells = rc[s:e].astype(float)
-            mean = cells.mean(axis=0)
-            j = int(np.argmin(((cells - mean) ** 2).sum(axis=1)))
-            out[i] = cells[j]
+        counts = np.diff(np.r_[starts, key.size])
+        group = np.repeat(np.arange(starts.size), counts)
+        mean = np.add.reduceat(rc, starts, axis=0) / counts[:, None]  # integer sums: exact in any order
+        d2 = ((rc - mean[group]) ** 2).sum(axis=1)
+        first = np.lexsort((d2, group))[starts]  # per bin the nearest cell to its mean, first on ties
+        out = rc[first]
         x = self.origin[0] + (out[:, 1] + 0.5) * self.res
         y = self.origin[1] + (out[:, 0] + 0.5) * self.res
         return np.stack([x, y], axis=-1)
@@ -298,37 +243,38 @@ class OnlineMap:
 
 
 def visibility_block(grid, poses: np.ndarray, locations: np.ndarray) -> np.ndarray:
-    """:func:`avskit.scene.visibility.compute_visibility` at its defaults, vectorised over all
-    poses at once (the same operations element by element: the same bits)."""
-    from avskit.scene.visibility import VisibilityParams, line_of_sight
-
-    vp = VisibilityParams()
+    """:func:`avskit.scene.visibility.compute_visibility` at its defaults, in one kernel over
+    all poses at once (:func:`visibility_into`: the same bits)."""
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
     locations = np.asarray(locations, dtype=np.float64).reshape(-1, 2)
-    if poses.shape[0] == 0 or locations.shape[0] == 0:
-        return np.zeros((poses.shape[0], locations.shape[0]), dtype=bool)
-    positions, inverse = np.unique(poses[:, :2], axis=0, return_inverse=True)
-    inverse = inverse.reshape(-1)
-    clear = line_of_sight(grid, positions, locations, vp.max_range)
-    d = locations[None, :, :] - positions[:, None, :]
-    dist = np.hypot(d[..., 0], d[..., 1])
-    bearing = np.arctan2(d[..., 1], d[..., 0])
-    base = clear & (dist <= vp.max_range) & (dist >= vp.min_range)
-    diff = bearing[inverse] - poses[:, 2][:, None]
-    diff = (diff + np.pi) % (2 * np.pi) - np.pi
-    return base[inverse] & (np.abs(diff) <= vp.hfov / 2.0)
+    out = np.zeros((poses.shape[0], locations.shape[0]), dtype=bool)
+    positions, pos_of = np.unique(poses[:, :2], axis=0, return_inverse=True)
+    visibility_into(out, grid, poses, np.arange(out.shape[0]), pos_of, positions, locations, np.arange(out.shape[1]))
+    return out
 
 
-class _one_thread:
-    """numba's parallel kernels on one thread inside the block (restored after)."""
+def visibility_into(store: np.ndarray, grid, poses: np.ndarray, rows, pos_of, positions, locations, cols,
+                    changed: np.ndarray | None = None) -> bool:
+    """Write f_L (:func:`avskit.scene.visibility.compute_visibility` at its defaults) of
+    poses ``rows`` × locations ``cols`` into ``store[rows][:, cols]`` in place; True if a bit
+    changed. ``pos_of[i]`` indexes pose i's position in ``positions`` (the grouping that
+    traces a line of sight once per position). ``changed`` ((H, W) bool on ``grid``): the
+    occlusion cells that changed since the block was last computed — only the pairs whose
+    segment may cross one are traced again (:func:`avskit.scene.map_kernels.visibility`)."""
+    from avskit.scene.map_kernels import summed_area, visibility
+    from avskit.scene.visibility import VisibilityParams
 
-    def __enter__(self):
-        import numba
-
-        self._n = numba.get_num_threads()
-        numba.set_num_threads(1)
-
-    def __exit__(self, *exc):
-        import numba
-
-        numba.set_num_threads(self._n)
+    rows, cols = np.asarray(rows, dtype=np.int64).reshape(-1), np.asarray(cols, dtype=np.int64).reshape(-1)
+    if rows.size == 0 or cols.size == 0:
+        return False
+    if changed is None:
+        flips = np.zeros((0, 0), np.int64)
+    else:
+        flips = summed_area(np.ascontiguousarray(changed))
+    vp = VisibilityParams()
+    occ = np.ascontiguousarray(grid.cells == Cell.OCCLUSION)
+    return bool(visibility(occ, float(grid.origin[0]), float(grid.origin[1]), float(grid.resolution),
+                           np.ascontiguousarray(poses, dtype=np.float64), rows,
+                           np.asarray(pos_of, dtype=np.int64).reshape(-1), np.ascontiguousarray(positions, dtype=np.float64),
+                           np.ascontiguousarray(locations, dtype=np.float64), cols, float(vp.hfov),
+                           float(vp.max_range), float(vp.min_range), store, flips))

@@ -184,7 +184,12 @@ class POMCPPlanner(Planner):
         from .kernel import SearchTree
 
         key = (next_pose, L, allow_stay)
-        if self._model_key is None or not all(x is y for x, y in zip(key, self._model_key)):
+        held = self._model_key
+        if held is not None and held[0] is next_pose and held[2] is allow_stay and held[1] is not L:
+            # the same moves, another visibility (a map built online grew): repack L only
+            self.model = self.model._replace(seen=pack_bits(np.asarray(L, dtype=bool).T))
+            self._model_key = key
+        elif held is None or not all(x is y for x, y in zip(key, held)):
             # a new scene (the arrays are held, so identity means the same scene)
             self._next_pose = np.ascontiguousarray(next_pose, dtype=np.int32)
             self.model = build_model(self._next_pose, L, allow_stay=allow_stay)

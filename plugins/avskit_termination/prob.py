@@ -193,6 +193,7 @@ class ProbTermination(TerminationRule):
         self.exit_rule = o.exit or ("posterior" if o.model == "derived" else "tau")
         self.skip_revisits = o.revisits == "skip"
         self.observed = set()  # poses whose view has been counted
+        self._recall: dict = {}
         path = o.calibration or detector_calibration_path(detector)
         calib = load_calibration(path) if path else None
         if o.model == "derived":
@@ -297,9 +298,11 @@ class ProbTermination(TerminationRule):
         return d / total if total > 0 else d
 
     def recall_in_view(self, obs: Observation) -> np.ndarray:
-        """r_j for every location (distance from the current pose to j)."""
-        dist = np.hypot(*(self.locations - self.poses[obs.pose, :2]).T)
-        return self.dm.recall_at(dist)
+        """r_j for every location (distance from the current pose to j; read-only, kept per pose)."""
+        if (r := self._recall.get(obs.pose)) is None:
+            r = self._recall[obs.pose] = self.dm.recall_at(np.hypot(*(self.locations - self.poses[obs.pose, :2]).T))
+            r.setflags(write=False)
+        return r
 
     def _kernel(self, m: int, fov: np.ndarray) -> np.ndarray:
         """K(m, j) for every j: P(a true detection of a target at j lands on m), 0 off F."""
