@@ -212,7 +212,7 @@ class MapSession:
         self._view_cols = np.zeros(0, np.int64)
         self._cols: dict = {}
         self._col_xy: list = []
-        self._Lstore = np.zeros((n, 64), dtype=bool)
+        self._Lstore = np.zeros((64, n), dtype=bool)  # location column × pose (a view's L is its transpose)
         self._rows_done = np.zeros(n, dtype=bool)
         self._ncol_done = 0
         self._occ_before = np.zeros(self.map.logodds.shape, dtype=bool)
@@ -319,30 +319,31 @@ class MapSession:
 
         sc, m = self.real, self.map
         ncol = len(self._col_xy)
-        if ncol > self._Lstore.shape[1]:
-            grown = np.zeros((sc.n, max(ncol, 2 * self._Lstore.shape[1])), dtype=bool)
-            grown[:, :self._Lstore.shape[1]] = self._Lstore
+        if ncol > self._Lstore.shape[0]:
+            grown = np.zeros((max(ncol, 2 * self._Lstore.shape[0]), sc.n), dtype=bool)
+            grown[:self._Lstore.shape[0]] = self._Lstore
             self._Lstore = grown
         xy = np.asarray(self._col_xy, dtype=float).reshape(-1, 2)
         acc = m.acc
         occ = (acc.band.reshape(acc.H, acc.W) >= self.params.floor.min_points) & ~m.footprint("known")
-        occ_grid = GridMap(np.where(occ, Cell.OCCLUSION, Cell.EMPTY).astype(np.uint8), m.origin, m.res)
+        occ_grid = GridMap(occ.view(np.uint8) * np.uint8(Cell.OCCLUSION), m.origin, m.res)
         rows_old = np.flatnonzero(self._rows_done)
         did = False
 
         def block(rows, cols, changed=None) -> bool:
             self.pairs_computed += rows.size * cols.size
             return visibility_into(self._Lstore, occ_grid, sc.poses, rows, self._pos_of, self._positions, xy, cols,
-                                   changed)
+                                   changed, occ)
 
         # pairs that a changed occlusion cell may cut or open: both ends within range of it,
         # and (in the kernel) the cell inside the segment's cell box
         changed = occ != self._occ_before
-        flip = np.argwhere(changed)
-        if flip.size and rows_old.size and self._ncol_done:
-            cw = np.stack([m.origin[0] + (flip[:, 1] + 0.5) * m.res, m.origin[1] + (flip[:, 0] + 0.5) * m.res], -1)
+        fr, fc = np.flatnonzero(changed.any(axis=1)), np.flatnonzero(changed.any(axis=0))
+        if fr.size and rows_old.size and self._ncol_done:
+            # the changed cells' centres span [lo, hi] (grown by the reach)
             reach = VisibilityParams.max_range + m.res
-            lo, hi = cw.min(axis=0) - reach, cw.max(axis=0) + reach
+            lo = np.array([m.origin[0] + (fc[0] + 0.5) * m.res, m.origin[1] + (fr[0] + 0.5) * m.res]) - reach
+            hi = np.array([m.origin[0] + (fc[-1] + 0.5) * m.res, m.origin[1] + (fr[-1] + 0.5) * m.res]) + reach
             pxy = sc.poses[rows_old, :2]
             rows = rows_old[np.all((pxy >= lo) & (pxy <= hi), axis=1)]
             cxy = xy[:self._ncol_done]
@@ -373,7 +374,7 @@ class MapSession:
             tgt_known = known[np.clip(nxt, 0, None)]
             next_pose = np.where(known[:, None] & (nxt >= 0) & tgt_known, nxt, -1).astype(np.int32)
             known_poses, gt_boxes = known.copy(), [np.zeros((0, 6), np.int64)] * n
-        L = self._Lstore[:, cols]  # rows of unknown poses are never computed: all False
+        L = self._Lstore[cols].T  # columns of unknown poses are never computed: all False
         locs = np.asarray(self._col_xy, dtype=float)[cols]
         frontier = np.zeros(k, dtype=bool)
         frontier[n_real:] = True

@@ -114,7 +114,7 @@ def _ray(marks, touched, n_touch, px, py, qx, qy, hit):  # pragma: no cover - co
 @nb.njit(cache=True, nogil=True)
 def visibility(occ, x0, y0, res, poses, rows, pos_of, positions, loc, cols, hfov, max_range, min_range,
                store, flips):  # pragma: no cover - compiled
-    """store[rows[a], cols[b]] = location ``loc[cols[b]]`` visible from pose ``poses[rows[a]]``
+    """store[cols[b], rows[a]] = location ``loc[cols[b]]`` visible from pose ``poses[rows[a]]``
     (:func:`avskit.scene.visibility.compute_visibility`'s tests, in its operations); True if
     any bit changed. ``pos_of[i]``: the index of pose i's position in ``positions``.
 
@@ -163,8 +163,8 @@ def visibility(occ, x0, y0, res, poses, rows, pos_of, positions, loc, cols, hfov
                             clear = _clear(occ, x0, y0, res, ppx, ppy, lx, ly)
                             traced = True
                         bit = clear
-                if store[i, j] != bit:
-                    store[i, j] = bit
+                if store[j, i] != bit:
+                    store[j, i] = bit
                     changed = True
     return changed
 

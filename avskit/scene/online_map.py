@@ -247,17 +247,18 @@ def visibility_block(grid, poses: np.ndarray, locations: np.ndarray) -> np.ndarr
     all poses at once (:func:`visibility_into`: the same bits)."""
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
     locations = np.asarray(locations, dtype=np.float64).reshape(-1, 2)
-    out = np.zeros((poses.shape[0], locations.shape[0]), dtype=bool)
+    out = np.zeros((locations.shape[0], poses.shape[0]), dtype=bool)
     positions, pos_of = np.unique(poses[:, :2], axis=0, return_inverse=True)
-    visibility_into(out, grid, poses, np.arange(out.shape[0]), pos_of, positions, locations, np.arange(out.shape[1]))
-    return out
+    visibility_into(out, grid, poses, np.arange(out.shape[1]), pos_of, positions, locations, np.arange(out.shape[0]))
+    return out.T
 
 
 def visibility_into(store: np.ndarray, grid, poses: np.ndarray, rows, pos_of, positions, locations, cols,
-                    changed: np.ndarray | None = None) -> bool:
+                    changed: np.ndarray | None = None, occluded: np.ndarray | None = None) -> bool:
     """Write f_L (:func:`avskit.scene.visibility.compute_visibility` at its defaults) of
-    poses ``rows`` × locations ``cols`` into ``store[rows][:, cols]`` in place; True if a bit
-    changed. ``pos_of[i]`` indexes pose i's position in ``positions`` (the grouping that
+    poses ``rows`` × locations ``cols`` into ``store[cols][:, rows]`` (store: locations ×
+    poses, C order) in place; True if a bit changed. ``occluded``: ``grid``'s occlusion
+    cells as a bool mask, when the caller has it. ``pos_of[i]`` indexes pose i's position in ``positions`` (the grouping that
     traces a line of sight once per position). ``changed`` ((H, W) bool on ``grid``): the
     occlusion cells that changed since the block was last computed — only the pairs whose
     segment may cross one are traced again (:func:`avskit.scene.map_kernels.visibility`)."""
@@ -272,7 +273,7 @@ def visibility_into(store: np.ndarray, grid, poses: np.ndarray, rows, pos_of, po
     else:
         flips = summed_area(np.ascontiguousarray(changed))
     vp = VisibilityParams()
-    occ = np.ascontiguousarray(grid.cells == Cell.OCCLUSION)
+    occ = np.ascontiguousarray(grid.cells == Cell.OCCLUSION if occluded is None else occluded)
     return bool(visibility(occ, float(grid.origin[0]), float(grid.origin[1]), float(grid.resolution),
                            np.ascontiguousarray(poses, dtype=np.float64), rows,
                            np.asarray(pos_of, dtype=np.int64).reshape(-1), np.ascontiguousarray(positions, dtype=np.float64),

@@ -81,13 +81,13 @@ def test_an_incremental_visibility_update_is_the_visibility_afresh(scene):
     rows = np.sort(rng.choice(scene.n, 200, replace=False))
     cols = np.arange(scene.k)
     positions, pos_of = np.unique(scene.poses[:, :2], axis=0, return_inverse=True)
-    store = np.zeros((scene.n, scene.k), bool)
+    store = np.zeros((scene.k, scene.n), bool)  # location × pose
     assert visibility_into(store, before, scene.poses, rows, pos_of, positions, scene.locations, cols)
-    assert np.array_equal(store[rows], visibility_block(before, scene.poses[rows], scene.locations))
+    assert np.array_equal(store[:, rows].T, visibility_block(before, scene.poses[rows], scene.locations))
     changed = before.cells != after.cells
     moved = visibility_into(store, after, scene.poses, rows, pos_of, positions, scene.locations, cols, changed)
     fresh = visibility_block(after, scene.poses[rows], scene.locations)
-    assert moved and np.array_equal(store[rows], fresh)
-    assert not store[np.setdiff1d(np.arange(scene.n), rows)].any()  # other rows untouched
+    assert moved and np.array_equal(store[:, rows].T, fresh)
+    assert not store[:, np.setdiff1d(np.arange(scene.n), rows)].any()  # other poses untouched
     assert not visibility_into(store, after, scene.poses, rows, pos_of, positions, scene.locations, cols,
                                np.zeros_like(changed))  # nothing changed: nothing traced, nothing moved
