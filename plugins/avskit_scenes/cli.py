@@ -62,11 +62,17 @@ def generate(
                                                             "900–999; default: the folder of this scene in OUT, else "
                                                             "the first free Home_9NN_1 from 920)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing scene folder."),
+    world: str = typer.Option("v1", "--world", help="The world rendered: v1 (default) or camera (the object "
+                                                     "catalogue, look-alikes, ceiling lights; docs/scenes.md)."),
 ) -> None:
     """Generate a synthetic scene and write it as an AVD-format scene folder."""
+    from avskit_scenes.synthetic.layout import WORLDS
+
     size = _resolution(resolution)
     if difficulty not in ("easy", "medium", "hard"):
         raise AvskitError(f"unknown difficulty {difficulty!r}; known: easy, medium, hard")
+    if world not in WORLDS:
+        raise AvskitError(f"unknown --world {world!r}; known: {', '.join(WORLDS)}")
     from avskit_scenes.avd.names import AVD_FOLDER_RE, SYNTHETIC_HOUSES
 
     syn_name = f"{difficulty}-{seed}"
@@ -91,12 +97,12 @@ def generate(
     from avskit.runtime.progress import Progress
 
     # a shallow copy: the writer must not touch the source's memoised Scene
-    scene = copy.copy(source("synthetic").load(syn_name))
+    scene = copy.copy(source("synthetic", {"world": world}).load(syn_name))
     from avskit_scenes.avd.writer import write_scene
 
     with Progress("writing images", scene.n, unit="images/s") as prog:
         path = write_scene(scene, target, image_size=size, overwrite=overwrite, workers=2, progress=prog.report)
-    typer.echo(f"wrote {path} ({syn_name}: {scene.n} images at {size[0]}x{size[1]}, {len(scene.targets)} targets)")
+    typer.echo(f"wrote {path} ({syn_name}, world {world}: {scene.n} images at {size[0]}x{size[1]}, {len(scene.targets)} targets)")
 
 
 #: first house number ``scenes generate`` gives a scene (900–919 are the built-in scenes' numbers)

@@ -144,7 +144,7 @@ class SyntheticFrames(BoxScaling):
                          lambda: render_crop(self.layout, self.full_camera, self.poses[pose], size, window))
 
     def target_views(self, instance_id: int) -> list[np.ndarray]:
-        """Two close-up BGR crops of the object (:func:`target_views`)."""
+        """Close-up BGR crops of the object (:func:`target_views`: the turntable's in the camera world)."""
         iid = int(instance_id)
         if iid not in self._views:
             self._views[iid] = target_views(self.layout, self.full_camera, iid)
@@ -167,12 +167,19 @@ def target_views(layout: Layout, camera: Camera, instance_id: int, n_views: int 
                  image_size: tuple[int, int] = (320, 180), pad: int = 4) -> list[np.ndarray]:
     """Close-up crops of one object, the views a target-driven detector is given.
 
-    The camera is put at the object's height, at a distance where the object fills ~60 % of
+    In the ``camera`` world: the product's turntable views (:func:`.turntable.turntable_views`),
+    the same in every scene (``camera``, ``n_views`` and ``image_size`` are the turntable's own).
+    In ``v1``: the camera is put at the object's height, at a distance where the object fills ~60 % of
     the image height, on 8 azimuths around it; the ``n_views`` views showing most of the
     object (at least 90° apart where possible) are cropped to the object's pixels + ``pad``.
     """
     from avskit_scenes.synthetic.render import render
 
+    if layout.world == "camera":
+        from avskit_scenes.synthetic.turntable import turntable_views
+
+        present = any(o.instance_id == instance_id for o in layout.objects())
+        return turntable_views(instance_id) if present else []
     obj = next((o for o in layout.objects() if o.instance_id == instance_id), None)
     if obj is None:
         return []

@@ -90,9 +90,14 @@ def generate_layout(p: GenParams, rng: np.random.Generator, seed: int = 0) -> La
     boxes = wall_boxes(p, rng, xs, ys, doors)
     furniture = furnish(p, rng, rooms, door_centres(doors, xs, ys))
     boxes += furniture
-    boxes += place_objects(p, rng, furniture)
+    if p.world == "camera":
+        from avskit_scenes.synthetic.lookalikes import place_catalogue_objects
+
+        boxes += place_catalogue_objects(p, rng, furniture)
+    else:
+        boxes += place_objects(p, rng, furniture)
     return Layout(p.difficulty, int(seed), apartment_bounds(xs, ys), p.wall_height, boxes,
-                  [tuple(map(float, r)) for r in rooms], int(rng.integers(1 << 30)))
+                  [tuple(map(float, r)) for r in rooms], int(rng.integers(1 << 30)), p.world)
 
 
 # --------------------------------------------------------------------------- GT boxes

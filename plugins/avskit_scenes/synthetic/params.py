@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 from avskit.scene.floor_map import FloorMapParams
 from avskit.scene.visibility import VisibilityParams
 
+from avskit_scenes.synthetic.layout import WORLDS
+
 
 @dataclass(frozen=True)
 class GenParams:
@@ -43,3 +45,11 @@ class GenParams:
     starts_per_bin: int = 2
     floor_map: FloorMapParams = field(default_factory=FloorMapParams)
     visibility: VisibilityParams = field(default_factory=VisibilityParams)
+    #: the world rendered: ``v1`` (the default: boxes with per-scene colours, one directional
+    #: light) or ``camera`` (the object catalogue, look-alikes placed together, ceiling lights
+    #: per room, turntable target views; docs/scenes.md "The camera world")
+    world: str = "v1"
+
+    def __post_init__(self) -> None:
+        if self.world not in WORLDS:
+            raise ValueError(f"unknown world {self.world!r}; known: {', '.join(WORLDS)}")

@@ -77,13 +77,55 @@ class PackedLayout:
                 self.cell_start, self.cell_items, self.scene)
 
 
+class CameraPack(PackedLayout):
+    """A ``camera``-world layout for its kernels (:mod:`._raycast_camera`): the boxes and grid of
+    :class:`PackedLayout`, plus per box its shape and catalogue label (:func:`.catalogue.label_row`),
+    the rooms and their ceiling lights (:func:`.lights.room_lights`)."""
+
+    world = "camera"
+
+    def __init__(self, layout: Layout, lights: np.ndarray | None = None, planes: bool = True,
+                 background=(0.0, 0.0, 0.0)) -> None:
+        from avskit_scenes.synthetic.catalogue import CATALOGUE, CYLINDER, N_LABEL, label_row
+        from avskit_scenes.synthetic.lights import AMBIENT, room_lights
+
+        super().__init__(layout)
+        m = len(layout.boxes)
+        self.shape = np.zeros(m, dtype=np.int64)
+        self.lab = np.zeros((m, N_LABEL), dtype=np.float64)
+        for i, b in enumerate(layout.boxes):
+            if b.kind == OBJECT and int(b.instance_id) in CATALOGUE:
+                self.lab[i] = label_row(b.instance_id, b.yaw)
+                self.shape[i] = 1 if CATALOGUE[int(b.instance_id)].shape == CYLINDER else 0
+            elif b.kind == FURNITURE:
+                self.lab[i, 26:28] = (0.08, 12.0)  # varnished wood: a faint highlight; walls stay matte
+        self.rooms = np.array(layout.rooms, dtype=np.float64).reshape(-1, 4)
+        self.lights = (room_lights(layout.rooms, layout.wall_height, layout.light_seed) if lights is None
+                       else np.ascontiguousarray(lights, dtype=np.float64))
+        self.scene = np.array([layout.wall_height, AMBIENT, 1.0 if planes else 0.0, *background,
+                               *self.scene[9:15]], dtype=np.float64)
+
+    def args(self):
+        return (self.lo, self.hi, self.col, self.tex, self.kind, self.iid, self.g0, self.gshape,
+                self.cell_start, self.cell_items, self.scene, self.shape, self.lab, self.rooms, self.lights)
+
+
 def packed(layout: Layout) -> PackedLayout:
     """The layout's packed arrays, cached on the layout (rebuilt if boxes were added/removed)."""
     cached = layout.__dict__.get("_packed")
     if cached is None or cached[0] != len(layout.boxes):
-        cached = (len(layout.boxes), PackedLayout(layout))
+        cached = (len(layout.boxes), CameraPack(layout) if layout.world == "camera" else PackedLayout(layout))
         layout.__dict__["_packed"] = cached
     return cached[1]
+
+
+def _run(layout: Layout, name: str, front: tuple, back: tuple) -> None:
+    """Kernel ``name`` of the layout's world on (front…, the packed layout, back…)."""
+    pk = packed(layout)
+    if getattr(pk, "world", "v1") == "camera":
+        _kernels()["camera"][name](*front, pk.args(), *back)
+    else:
+        _kernels()[name](*front, *pk.args(), *back)
 
 
 # --------------------------------------------------------------------------- kernels
@@ -96,9 +138,11 @@ def _kernels():
     if _K is not None:
         return _K
     from avskit_scenes.synthetic import _raycast as k
+    from avskit_scenes.synthetic import _raycast_camera as kc
 
-    _K = {"render_rect": k.render_rect, "render_rect_serial": k.render_rect_serial,
-          "depth_batch": k.depth_batch, "visible_pixels": k.visible_pixels}
+    names = ("render_rect", "render_rect_serial", "depth_batch", "visible_pixels")
+    _K = {n: getattr(k, n) for n in names}
+    _K["camera"] = {n: getattr(kc, n) for n in names}
     return _K
 
 
@@ -137,8 +181,7 @@ def render(layout: Layout, camera: Camera, pose, image_size: tuple[int, int] = D
     if r1 > r0 and c1 > c0 and len(layout.boxes):
         # small rectangles: serial (thread start-up costs more than the pixels on a busy machine)
         kern = "render_rect" if (r1 - r0) * (c1 - c0) > 4096 * stride * stride else "render_rect_serial"
-        _kernels()[kern](_intr(cam), _cam_vec(pose, cam), r0, r1, c0, c1, int(stride),
-                                  *packed(layout).args(), bgr, depth, ids)
+        _run(layout, kern, (_intr(cam), _cam_vec(pose, cam), r0, r1, c0, c1, int(stride)), (bgr, depth, ids))
     return bgr, depth, ids
 
 
@@ -156,7 +199,7 @@ def render_depth_strided(layout: Layout, camera: Camera, poses: np.ndarray,
                                 np.zeros((0, 12)))
     out = np.zeros((len(poses), -(-H // stride), -(-W // stride)), dtype=np.uint16)
     if len(poses):
-        _kernels()["depth_batch"](_intr(cam), cams, H, W, int(stride), *packed(layout).args(), out)
+        _run(layout, "depth_batch", (_intr(cam), cams, H, W, int(stride)), (out,))
     return out
 
 
@@ -180,5 +223,5 @@ def visible_pixels(layout: Layout, camera: Camera, poses: np.ndarray, rects: np.
     rects[:, 1] = np.minimum(rects[:, 1], H)
     rects[:, 3] = np.minimum(rects[:, 3], W)
     want = np.ascontiguousarray(np.asarray(instance_ids, dtype=np.int32).reshape(-1))
-    _kernels()["visible_pixels"](_intr(cam), cams, rects, want, *packed(layout).args(), out)
+    _run(layout, "visible_pixels", (_intr(cam), cams, rects, want), (out,))
     return out

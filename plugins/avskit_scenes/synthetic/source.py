@@ -40,6 +40,7 @@ from avskit.interfaces import SceneSource
 
 from avskit_scenes.synthetic.cachelock import (STALE_TMP_S, _clean_if_idle, _generation_lock,  # noqa: F401
                                                _remove_stale_temporaries)
+from avskit_scenes.synthetic.layout import WORLDS
 from avskit_scenes.synthetic.npz import load_npz, save_npz
 
 #: quick scenes: name → (difficulty, seed, AVD scene number)
@@ -90,15 +91,14 @@ def cache_root() -> Path:
 
 
 #: the modules of this package whose source determines a generated scene (hashed by :func:`code_key`)
-GENERATOR_MODULES = ("generator.py", "params.py", "render.py", "_raycast.py", "layout.py", "rooms.py",
-                     "furniture.py", "objects.py", "pose_lattice.py")
+GENERATOR_MODULES = ("generator.py", "params.py", "render.py", "_raycast.py", "layout.py", "rooms.py", "furniture.py",
+                     "objects.py", "pose_lattice.py", "catalogue.py", "lookalikes.py", "lights.py", "_raycast_camera.py",
+                     "turntable.py")
 
 
 def code_key() -> str:
     """Generator version + a short hash of the sources that determine a generated scene."""
-    from avskit.scene import floor_map
-    from avskit.scene import projection
-    from avskit.scene import visibility
+    from avskit.scene import floor_map, projection, visibility
 
     from avskit_scenes.synthetic import generator
 
@@ -113,9 +113,9 @@ def code_key() -> str:
     return f"v{generator.GENERATOR_VERSION}-{h.hexdigest()[:12]}"
 
 
-def scene_key(name: str) -> str:
-    """Cache key of one scene: :func:`code_key` + a hash of its generator settings (:func:`scene_spec`)."""
-    spec = json.dumps(scene_spec(name), sort_keys=True, default=str)
+def scene_key(name: str, world: str = "v1") -> str:
+    """Cache key of one scene: :func:`code_key` + a hash of its settings in ``world`` (:func:`scene_spec`)."""
+    spec = json.dumps(scene_spec(name, world), sort_keys=True, default=str)
     return f"{code_key()}-{hashlib.sha256(spec.encode()).hexdigest()[:8]}"
 
 
@@ -127,7 +127,7 @@ def prune_cache(dry_run: bool = False) -> list[Path]:
     import shutil
 
     root = cache_root() / "synthetic"
-    keys = {scene_key(n) for n in list(QUICK) + list(BENCHMARK)}
+    keys = {scene_key(n, w) for n in list(QUICK) + list(BENCHMARK) for w in WORLDS}
     if not root.is_dir():
         return []
     stale = []
@@ -157,7 +157,7 @@ def _is_current_family_entry(p: Path, key: str) -> bool:
         names = [p.name.split(".")[0]]
     for name in names:
         try:
-            if family_base(name) is not None and scene_key(name) == key:
+            if family_base(name) is not None and key in {scene_key(name, w) for w in WORLDS}:
                 return True
         except SceneError:
             continue
@@ -192,8 +192,13 @@ def is_avd_cached(name: str) -> bool:
     return name in BENCHMARK or _FAMILY.match(name) is not None
 
 
-def scene_spec(name: str) -> tuple[str, int, dict, int]:
-    """(difficulty, seed, generator overrides, AVD scene number) of a synthetic scene name."""
+def scene_spec(name: str, world: str = "v1") -> tuple[str, int, dict, int]:
+    """(difficulty, seed, generator overrides, AVD scene number) of a synthetic scene name in ``world``."""
+    d, seed, over, num = _spec(name)
+    return d, seed, (dict(over, world=world) if world != "v1" else over), num  # v1: its key of before worlds
+
+
+def _spec(name: str) -> tuple[str, int, dict, int]:
     fam = family_base(name)
     if fam is not None:
         b = BENCHMARK[fam[0]]
@@ -213,11 +218,11 @@ def scene_spec(name: str) -> tuple[str, int, dict, int]:
     raise SceneError(f"synthetic: unknown scene {name!r}; known: {', '.join(known)}{hint}")
 
 
-def generate(name: str, timings: dict | None = None):
-    """Generate the named synthetic scene in memory (no cache)."""
+def generate(name: str, timings: dict | None = None, world: str = "v1"):
+    """Generate the named synthetic scene in ``world`` in memory (no cache)."""
     from avskit_scenes.synthetic.generator import generate_scene, params_for
 
-    d, seed, over, num = scene_spec(name)
+    d, seed, over, num = scene_spec(name, world)
     return generate_scene(name, d, seed, params_for(d, **over), scene_number=num, timings=timings)
 
 
@@ -237,6 +242,12 @@ class SyntheticSource(SceneSource):
             "help": "keep generated benchmark scenes in the per-user cache ($AVSKIT_CACHE, ~/.cache/avskit)"})
         benchmark_format: str = field(default="avd", metadata={
             "help": "how benchmark scenes are cached: avd (written and read back as AVD folders) or npz"})
+        world: str = field(default="v1", metadata={"help": "the world scenes are generated in: v1, or camera "
+                                                           "(object catalogue, ceiling lights; docs/scenes.md)"})
+
+        def __post_init__(self) -> None:
+            if self.world not in WORLDS:
+                raise ValueError(f"world must be one of {', '.join(WORLDS)}, got {self.world!r}")
 
     _memo: dict = {}  # (name, options) → Scene, shared by every instance in the process
 
@@ -271,7 +282,7 @@ class SyntheticSource(SceneSource):
             return hit
         scene_spec(name)  # unknown names fail here, helpfully
         if not self.options.cache:
-            scene = generate(name)
+            scene = generate(name, world=self.options.world)
         elif is_avd_cached(name) and self.options.benchmark_format == "avd" and _avd_io() is not None:
             scene = self._load_benchmark_avd(name)
         else:
@@ -281,13 +292,13 @@ class SyntheticSource(SceneSource):
 
     def scene_dir(self, name: str) -> Path:
         """Where a benchmark scene's AVD folder lives in the cache."""
-        return cache_root() / "synthetic" / f"avd-{scene_key(name)}" / name
+        return cache_root() / "synthetic" / f"avd-{scene_key(name, self.options.world)}" / name
 
     def _npz_path(self, name: str) -> Path:
-        return cache_root() / "synthetic" / f"{name}.{scene_key(name)}.npz"
+        return cache_root() / "synthetic" / f"{name}.{scene_key(name, self.options.world)}.npz"
 
     def _info_path(self, name: str) -> Path:
-        return cache_root() / "synthetic" / f"{name}.{scene_key(name)}.json"
+        return cache_root() / "synthetic" / f"{name}.{scene_key(name, self.options.world)}.json"
 
     def _cached(self, name: str) -> bool:
         if is_avd_cached(name) and self.options.benchmark_format == "avd":
@@ -313,7 +324,7 @@ class SyntheticSource(SceneSource):
         from avskit.runtime.progress import stage
 
         stage(f"generating scene {name} (first use only; cached in {path.parent})")
-        scene = generate(name)
+        scene = generate(name, world=self.options.world)
         try:
             save_npz(scene, path)
             self._write_info(name, scene)
@@ -380,7 +391,7 @@ class SyntheticSource(SceneSource):
         write_scene, load_scene_folder = _avd_io()
         stage(f"generating benchmark scene {name} (first use only, cached in {sd.parent}): the layout, then "
               "rendering its images with a progress line and an ETA")
-        scene = generate(name)
+        scene = generate(name, world=self.options.world)
         sd.parent.mkdir(parents=True, exist_ok=True)
         with atomic_write(sd.parent / f"{name}.layout.json") as tmp:
             tmp.write_text(json.dumps(layout_to_dict(scene.meta["layout"])))
@@ -402,7 +413,7 @@ class SyntheticSource(SceneSource):
             pass
         except _UNREADABLE as exc:  # truncated, garbled, binary: rebuild it
             _say(f"avskit: cached layout {lay_path} cannot be read ({type(exc).__name__}); regenerating it")
-        layout = generate(name).meta["layout"]
+        layout = generate(name, world=self.options.world).meta["layout"]
         try:
             with atomic_write(lay_path) as tmp:
                 tmp.write_text(json.dumps(layout_to_dict(layout)))

@@ -216,6 +216,7 @@ def test_export_into_a_file_or_a_held_folder(tmp_path):
     (["detectors", "export", "--detector", "gt", "--scenes", SCENE, "--out", "{out}", "--chunk", BIG], ("--chunk",)),
     (["scenes", "generate", "--out", "{out}", "--resolution", "99999999999x99999999999"], ("--resolution",)),
     (["scenes", "generate", "--out", "{out}", "--seed", BIG], ("--seed",)),
+    (["scenes", "generate", "--out", "{out}", "--world", "kamera"], ("--world", "kamera", "v1, camera")),
     (["search", "--calibration", "/dev/zero", "--episodes", "1"], ("/dev/zero", "not a regular file")),
     (["score", "/dev/zero"], ("/dev/zero", "not a regular file")),
     (["search", "--episodes", BIG], ("--episodes",)),
@@ -224,7 +225,7 @@ def test_export_into_a_file_or_a_held_folder(tmp_path):
     (["detectors", "calibrate", "--detector", "gt", "--scenes", SCENE, "--out", "{out}/c.json",
       "--score-threshold", "2"], ("--score-threshold",)),
 ], ids=["max_nodes", "confidence 0", "fps 0", "fps -5", "fps nan", "search seed 10^400", "max-moves 10^400",
-        "eval seed 10^400", "export chunk 10^400", "generate resolution", "generate seed 10^400",
+        "eval seed 10^400", "export chunk 10^400", "generate resolution", "generate seed 10^400", "generate world",
         "calibration /dev/zero", "score /dev/zero", "episodes 10^400", "calibrate iou nan",
         "calibrate score threshold 2"])
 def test_option_probes(tmp_path, args, says):
