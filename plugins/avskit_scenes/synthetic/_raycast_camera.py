@@ -3,7 +3,7 @@
 Boxes and upright cylinders (``shape`` 1: circular cross-section inscribed in the box's x–y
 extent), the catalogue's labels (:mod:`.catalogue`, one float row per box), ceiling point
 lights per room with inverse-square falloff, a shadow ray to the strongest light of the hit's
-room, Blinn-Phong specular and ambient. ``A`` is the tuple of :meth:`CameraPack.args`:
+room (where it adds ≥ 2 grey levels), Blinn-Phong specular and ambient. ``A`` is the tuple of :meth:`CameraPack.args`:
 (lo, hi, col, tex, kind, iid, g0, gshape, cs, ci, sc, shape, lab, rooms, lights);
 ``sc`` = (wall height, ambient, planes on, background rgb, floor rgb, ceiling rgb).
 """
@@ -300,7 +300,7 @@ def light(hx, hy, hz, nrm, vx, vy, vz, ks, shin, A, rgb):  # pragma: no cover - 
             best = li
             best_dw = e
             best_sw = s
-    if best >= 0:
+    if best >= 0 and best_e > 0.02:  # no shadow ray where the light adds < 2 grey levels a channel (ceilings)
         ox = hx + nrm[0] * 1e-4
         oy = hy + nrm[1] * 1e-4
         oz = hz + nrm[2] * 1e-4
