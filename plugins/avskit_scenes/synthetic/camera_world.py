@@ -1,0 +1,106 @@
+"""The ``camera`` world: every rendered frame goes through the camera model (:mod:`.camera_model`).
+
+``GenParams.world`` picks the world: ``"v1"`` (the default: the ray caster's clean frames,
+stored as the AVD writer's JPEG-92) or ``"camera"`` (:data:`WORLDS`). In the camera world:
+
+* frames are rendered at ``GenParams.frame_size`` (default :data:`CAMERA_FRAME_SIZE`,
+  AVD's 1920×1080) and developed by :func:`~.camera_model.develop` with the seed
+  :func:`frame_seed` (a hash of the layout's difficulty, generator seed and light seed, and
+  the pose index), so a scene generated in memory and the same scene written to disk have
+  the same pixels;
+* :class:`CameraFrames` (the in-memory frames) return the *decoded JPEG*, and the AVD
+  writer stores the very same JPEG bytes (:func:`camera_frame`), so a detector sees
+  identical pixels either way;
+* crops are cut from the stored frame (there is no cleaner full-size picture to crop from).
+"""
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+
+from avskit_scenes.synthetic.camera_model import CameraParams, decode_jpeg, develop
+from avskit_scenes.synthetic.frames import SyntheticFrames, _pose_index
+
+#: the worlds of :attr:`avskit_scenes.synthetic.params.GenParams.world`
+WORLDS = ("v1", "camera")
+#: the camera world's default frame size: AVD's colour frames (a Kinect v2's 1920×1080)
+CAMERA_FRAME_SIZE = (1920, 1080)
+#: the camera model of the camera world
+CAMERA = CameraParams()
+
+
+def check_world(world: str) -> str:
+    """``world`` if known, else a ValueError naming the known ones."""
+    if world not in WORLDS:
+        raise ValueError(f"unknown world {world!r}; known: {', '.join(WORLDS)}")
+    return world
+
+
+def frame_seed(layout, pose_index: int) -> int:
+    """The camera model's seed of one pose: a hash of the layout's identity and the pose index."""
+    key = f"{layout.difficulty}|{int(layout.seed)}|{int(layout.light_seed)}|{int(pose_index)}"
+    return int.from_bytes(hashlib.sha256(key.encode()).digest()[:8], "little") >> 1
+
+
+def camera_frame(layout, camera, pose, pose_index: int, size: tuple[int, int],
+                 params: CameraParams = CAMERA) -> tuple[bytes, np.ndarray, np.ndarray]:
+    """(JPEG bytes, depth uint16 mm, instance ids) of one pose rendered at ``size`` and developed."""
+    from avskit_scenes.synthetic.render import render
+
+    bgr, depth, ids = render(layout, camera, pose, size)
+    extra = None
+    if params.depth_size is not None and tuple(params.depth_size) != tuple(size):
+        extra = render(layout, camera, pose, tuple(params.depth_size))
+    jpeg, d = develop(bgr, depth, frame_seed(layout, pose_index), params, ids, extra)
+    return jpeg, d, ids
+
+
+class CameraFrames(SyntheticFrames):
+    """:class:`~.frames.SyntheticFrames` of the camera world: each pose's frame as the camera
+    stores it (the decoded JPEG, the camera model's depth; the instance ids are the clean
+    render's). Depth is at :attr:`CameraParams.depth_size` when that is set."""
+
+    world = "camera"
+
+    def __init__(self, layout, camera, poses, image_size=CAMERA_FRAME_SIZE, cache_size: int = 8,
+                 params: CameraParams = CAMERA) -> None:
+        super().__init__(layout, camera, poses, image_size, cache_size)
+        self.params = params
+
+    def frame(self, pose: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        pose = int(pose)
+        hit = self._cache.get(pose)
+        if hit is None:
+            jpeg, depth, ids = camera_frame(self.layout, self.full_camera, self.poses[pose], pose,
+                                            self.image_size, self.params)
+            hit = (decode_jpeg(jpeg), depth, ids)
+            self._cache[pose] = hit
+            if len(self._cache) > self._cache_size:
+                self._cache.popitem(last=False)
+        else:
+            self._cache.move_to_end(pose)
+        return hit
+
+    @property
+    def max_crop_scale(self) -> float:
+        """1: crops come from the stored frame, as from an AVD folder without full-size images."""
+        return 1.0
+
+    def crop(self, pose: int, box, scale: float) -> np.ndarray:
+        """BGR of ``box`` (stored-frame pixels, inclusive) cut from the stored frame (scale ≤ 1 → the frame's size)."""
+        from avskit_scenes.synthetic.crops import crop_window, scaled_size
+
+        pose = _pose_index(pose, len(self.poses))
+        size = scaled_size(self.image_size, scale, self.max_crop_scale)
+        r0, r1, c0, c1 = crop_window(box, self.image_size, size)
+        out = self.bgr(pose)[r0:r1, c0:c1].copy()
+        out.setflags(write=False)
+        return out
+
+
+def frames_for(world: str, layout, camera, poses, image_size):
+    """The in-memory frames of a scene of ``world``."""
+    if check_world(world) == "camera":
+        return CameraFrames(layout, camera, poses, image_size)
+    return SyntheticFrames(layout, camera, poses, image_size)
