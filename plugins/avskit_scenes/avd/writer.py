@@ -48,7 +48,10 @@ Conventions (the loader's, :mod:`avskit_scenes.avd.source`):
   largest GT boxes of each target from the frames.
 
 The folder is written under a temporary name next to ``scene_dir`` and renamed at the
-end, so a crash never leaves a half-written scene.
+end, so a crash never leaves a half-written scene. A scene with a layout is written in a
+resumable folder (:func:`~.writer_frames.partial_folder`): a write killed or interrupted
+while storing frames leaves it, and the next write of the same scene and settings keeps its
+complete frames and renders only the rest.
 """
 from __future__ import annotations
 
@@ -69,7 +72,7 @@ from avskit.scene import Scene
 from avskit_scenes.avd.files import FULL_BOXES_FILE, MAT_FIELDS, META_FILE, read_instance_id_map
 from avskit_scenes.avd.names import (AVD_FOLDER_RE, DEFAULT_PREFIX, SYNTHETIC_HOUSES, folder_of_image, folder_prefix,
                         image_names_for, synthetic_folder_name)
-from avskit_scenes.avd.writer_frames import POOL_MIN_IMAGES, Progress, frame_function, write_frames
+from avskit_scenes.avd.writer_frames import POOL_MIN_IMAGES, Progress, frame_function, partial_folder, write_frames
 from avskit_scenes.synthetic.frames import full_to_image_boxes
 
 #: integer scale of image_structs.mat: world units × 250 = mm
@@ -244,10 +247,13 @@ def write_scene(scene: Scene, scene_dir: Path | str, *, image_size: tuple[int, i
     instances = _instances(scene)
     _check_id_map(root / "instance_id_map.txt", instances, scene.name)  # before any work: nothing left behind
     frame = frame_function(scene, (W, H))
-    tmp = Path(tempfile.mkdtemp(prefix=f".{scene_dir.name}.tmp-", dir=str(root)))
+    part = partial_folder(scene, root, scene_dir.name, (W, H), jpeg_quality)
+    tmp = part if part is not None else Path(tempfile.mkdtemp(prefix=f".{scene_dir.name}.tmp-", dir=str(root)))
     old = None
+    framed = False  # frames all stored: a crash after this leaves nothing to resume
     try:
         write_frames(scene, names, tmp, frame, (W, H), jpeg_quality, workers, progress)
+        framed = True
         _write_annotations(tmp, scene, names, (W, H), scale, instances)
         _write_avdb(tmp, scene, names)
         _write_target_views(tmp, scene, instances, frame, (W, H))
@@ -265,7 +271,8 @@ def write_scene(scene: Scene, scene_dir: Path | str, *, image_size: tuple[int, i
             shutil.rmtree(old, ignore_errors=True)
         merge_instance_id_map(root, instances)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if part is None or framed:
+            shutil.rmtree(tmp, ignore_errors=True)
         if old is not None and old.exists() and not scene_dir.exists():
             os.rename(old, scene_dir)  # crashed between the two renames: put the old scene back
         raise
@@ -355,6 +362,8 @@ def _metadata(scene: Scene, size: tuple[int, int], scale: int) -> dict:
     meta = {"name": scene.name, "difficulty": scene.difficulty, "mount_height": float(scene.camera.mount_height),
             "source": scene.source, "image_size": [W, H], "scale": int(scale), "avd_frame": "y_down",
             "box_pixels": "image"}
+    if scene.meta.get("world", "v1") != "v1" and layout is not None:  # (v1 folders stay as they were)
+        meta["world"] = scene.meta["world"]
     if layout is not None:
         meta["generator"] = {"difficulty": getattr(layout, "difficulty", None), "seed": getattr(layout, "seed", None)}
     for key in ("floor_map", "visibility"):  # the map rule's parameters, so the loader rebuilds the same map

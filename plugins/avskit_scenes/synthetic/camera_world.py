@@ -37,6 +37,23 @@ def check_world(world: str) -> str:
     return world
 
 
+#: the modules whose source determines a camera-world frame (hashed by :func:`world_key`)
+CAMERA_MODULES = ("camera_model.py", "camera_depth.py", "camera_world.py")
+
+
+def world_key(world: str) -> str:
+    """What a scene's cache key gets for its world: "" for ``v1`` (its keys stay as they were), else
+    ``-<world><hash of the camera model's sources>``, so an edited camera model never reads stale scenes."""
+    if check_world(world) == "v1":
+        return ""
+    from pathlib import Path
+
+    h = hashlib.sha256()
+    for m in CAMERA_MODULES:
+        h.update((Path(__file__).parent / m).read_bytes())
+    return f"-{world}{h.hexdigest()[:8]}"
+
+
 def frame_seed(layout, pose_index: int) -> int:
     """The camera model's seed of one pose: a hash of the layout's identity and the pose index."""
     key = f"{layout.difficulty}|{int(layout.seed)}|{int(layout.light_seed)}|{int(pose_index)}"

@@ -78,6 +78,11 @@ def params_for(difficulty: str, **overrides) -> GenParams:
         raise ValueError(f"unknown difficulty {difficulty!r}; known: easy, medium, hard")
     kw = dict(base[difficulty])
     kw.update(overrides)
+    if kw.get("world", "v1") != "v1":  # the camera world's frames are AVD's size unless given
+        from avskit_scenes.synthetic.camera_world import CAMERA_FRAME_SIZE, check_world
+
+        check_world(kw["world"])
+        kw.setdefault("frame_size", CAMERA_FRAME_SIZE)
     return GenParams(difficulty=difficulty, **kw)
 
 
@@ -237,15 +242,15 @@ def generate_scene(name: str, difficulty: str, seed: int, params: GenParams | No
     boxes = gt_boxes(layout, poses, camera, p.frame_size, p.gt_min_pixels)
     tm["gt_boxes"] = time.perf_counter() - t0
     targets, levels = make_targets(layout, poses, next_pose, locations, boxes, camera, p, rng)
-    from avskit_scenes.synthetic.frames import SyntheticFrames
+    from avskit_scenes.synthetic.camera_world import frames_for
 
-    frames = SyntheticFrames(layout, camera, poses, p.frame_size)
+    frames = frames_for(p.world, layout, camera, poses, p.frame_size)
     return Scene(name=name, poses=poses, next_pose=next_pose, grid=grid, locations=locations, L=L, camera=camera,
                  targets=targets, gt_boxes=boxes, image_names=image_names(len(poses), scene_number), frames=frames,
                  difficulty=difficulty, source="synthetic",
                  meta={"layout": layout, "seed": int(seed), "generator_version": GENERATOR_VERSION,
                        "frame_size": tuple(p.frame_size), "dest_difficulty": levels,
-                       "floor_map": p.floor_map, "visibility": p.visibility})
+                       "floor_map": p.floor_map, "visibility": p.visibility, "world": p.world})
 
 
 __all__ = ["GENERATOR_VERSION", "AVD_INSTANCES", "N_HEADINGS", "GenParams", "params_for", "generate_layout",

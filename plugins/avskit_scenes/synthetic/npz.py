@@ -35,6 +35,8 @@ def save_npz(scene, path: Path) -> None:
                      "position": scene.targets[t].position.tolist(), "extent": scene.targets[t].extent.tolist()}
                     for t in tids],
     }
+    if scene.meta.get("world", "v1") != "v1":  # (v1 files stay as they were)
+        meta["world"] = scene.meta["world"]
     arrays = dict(
         poses=scene.poses, next_pose=scene.next_pose, cells=scene.grid.cells, origin=np.array(scene.grid.origin),
         resolution=np.array(scene.grid.resolution), locations=scene.locations,
@@ -55,7 +57,7 @@ def load_npz(path: Path):
     """The Scene saved by :func:`save_npz` (frames rendered lazily from the stored layout)."""
     from avskit.scene import AVD_CAMERA, GridMap, Scene, Target
 
-    from avskit_scenes.synthetic.frames import SyntheticFrames
+    from avskit_scenes.synthetic.camera_world import frames_for
     from avskit_scenes.synthetic.layout import layout_from_dict
 
     z = np.load(path, allow_pickle=False)
@@ -76,7 +78,7 @@ def load_npz(path: Path):
     fs = tuple(meta["frame_size"])
     return Scene(name=meta["name"], poses=poses, next_pose=z["next_pose"], grid=grid, locations=z["locations"], L=L,
                  camera=AVD_CAMERA, targets=targets, gt_boxes=boxes, image_names=meta["image_names"],
-                 frames=SyntheticFrames(layout, AVD_CAMERA, poses, fs), difficulty=meta["difficulty"],
-                 source="synthetic",
-                 meta={"layout": layout, "seed": meta["seed"], "frame_size": fs,
+                 frames=frames_for(meta.get("world", "v1"), layout, AVD_CAMERA, poses, fs),
+                 difficulty=meta["difficulty"], source="synthetic",
+                 meta={"layout": layout, "seed": meta["seed"], "frame_size": fs, "world": meta.get("world", "v1"),
                        "dest_difficulty": {int(a): b for a, b in meta["dest_difficulty"].items()}})

@@ -35,6 +35,9 @@ class GenParams:
     clearance: float = 0.3
     max_positions: int = 250
     frame_size: tuple[int, int] = (320, 180)
+    #: "v1": the ray caster's clean frames; "camera": every frame through the camera model
+    #: (:mod:`avskit_scenes.synthetic.camera_world`; default frame size 1920×1080 there)
+    world: str = "v1"
     gt_min_pixels: int = 3
     dest_max_difficulty: int = 2
     #: bands of shortest-path length for AVDB-style starts; capped at 40 moves, since a

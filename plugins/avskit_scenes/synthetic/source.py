@@ -40,6 +40,7 @@ from avskit.interfaces import SceneSource
 
 from avskit_scenes.synthetic.cachelock import (STALE_TMP_S, _clean_if_idle, _generation_lock,  # noqa: F401
                                                _remove_stale_temporaries)
+from avskit_scenes.synthetic.camera_world import WORLDS
 from avskit_scenes.synthetic.npz import load_npz, save_npz
 
 #: quick scenes: name → (difficulty, seed, AVD scene number)
@@ -113,10 +114,13 @@ def code_key() -> str:
     return f"v{generator.GENERATOR_VERSION}-{h.hexdigest()[:12]}"
 
 
-def scene_key(name: str) -> str:
-    """Cache key of one scene: :func:`code_key` + a hash of its generator settings (:func:`scene_spec`)."""
+def scene_key(name: str, world: str = "v1") -> str:
+    """Cache key of one scene: :func:`code_key` + a hash of its generator settings (:func:`scene_spec`),
+    + the world and a hash of its camera model's sources when it is not ``v1`` (:func:`.camera_world.world_key`)."""
+    from avskit_scenes.synthetic.camera_world import world_key
+
     spec = json.dumps(scene_spec(name), sort_keys=True, default=str)
-    return f"{code_key()}-{hashlib.sha256(spec.encode()).hexdigest()[:8]}"
+    return f"{code_key()}-{hashlib.sha256(spec.encode()).hexdigest()[:8]}{world_key(world)}"
 
 
 def prune_cache(dry_run: bool = False) -> list[Path]:
@@ -127,7 +131,7 @@ def prune_cache(dry_run: bool = False) -> list[Path]:
     import shutil
 
     root = cache_root() / "synthetic"
-    keys = {scene_key(n) for n in list(QUICK) + list(BENCHMARK)}
+    keys = {scene_key(n, w) for n in list(QUICK) + list(BENCHMARK) for w in WORLDS}
     if not root.is_dir():
         return []
     stale = []
@@ -157,7 +161,7 @@ def _is_current_family_entry(p: Path, key: str) -> bool:
         names = [p.name.split(".")[0]]
     for name in names:
         try:
-            if family_base(name) is not None and scene_key(name) == key:
+            if family_base(name) is not None and key in {scene_key(name, w) for w in WORLDS}:
                 return True
         except SceneError:
             continue
@@ -213,12 +217,13 @@ def scene_spec(name: str) -> tuple[str, int, dict, int]:
     raise SceneError(f"synthetic: unknown scene {name!r}; known: {', '.join(known)}{hint}")
 
 
-def generate(name: str, timings: dict | None = None):
-    """Generate the named synthetic scene in memory (no cache)."""
+def generate(name: str, timings: dict | None = None, world: str = "v1"):
+    """Generate the named synthetic scene in memory (no cache); a world other than ``v1`` has its own frame size."""
     from avskit_scenes.synthetic.generator import generate_scene, params_for
 
     d, seed, over, num = scene_spec(name)
-    return generate_scene(name, d, seed, params_for(d, **over), scene_number=num, timings=timings)
+    over = over if world == "v1" else {k: v for k, v in over.items() if k != "frame_size"}
+    return generate_scene(name, d, seed, params_for(d, world=world, **over), scene_number=num, timings=timings)
 
 
 # --------------------------------------------------------------------------- source
@@ -237,6 +242,8 @@ class SyntheticSource(SceneSource):
             "help": "keep generated benchmark scenes in the per-user cache ($AVSKIT_CACHE, ~/.cache/avskit)"})
         benchmark_format: str = field(default="avd", metadata={
             "help": "how benchmark scenes are cached: avd (written and read back as AVD folders) or npz"})
+        world: str = field(default="v1", metadata={
+            "help": "v1 (clean rendered frames) or camera (every frame through the camera model at 1920x1080)"})
 
     _memo: dict = {}  # (name, options) → Scene, shared by every instance in the process
 
@@ -270,8 +277,10 @@ class SyntheticSource(SceneSource):
         if hit is not None:
             return hit
         scene_spec(name)  # unknown names fail here, helpfully
+        if self.options.world not in WORLDS:
+            raise SceneError(f"synthetic: unknown world {self.options.world!r}; known: {', '.join(WORLDS)}")
         if not self.options.cache:
-            scene = generate(name)
+            scene = generate(name, world=self.options.world)
         elif is_avd_cached(name) and self.options.benchmark_format == "avd" and _avd_io() is not None:
             scene = self._load_benchmark_avd(name)
         else:
@@ -281,13 +290,13 @@ class SyntheticSource(SceneSource):
 
     def scene_dir(self, name: str) -> Path:
         """Where a benchmark scene's AVD folder lives in the cache."""
-        return cache_root() / "synthetic" / f"avd-{scene_key(name)}" / name
+        return cache_root() / "synthetic" / f"avd-{scene_key(name, self.options.world)}" / name
 
     def _npz_path(self, name: str) -> Path:
-        return cache_root() / "synthetic" / f"{name}.{scene_key(name)}.npz"
+        return cache_root() / "synthetic" / f"{name}.{scene_key(name, self.options.world)}.npz"
 
     def _info_path(self, name: str) -> Path:
-        return cache_root() / "synthetic" / f"{name}.{scene_key(name)}.json"
+        return cache_root() / "synthetic" / f"{name}.{scene_key(name, self.options.world)}.json"
 
     def _cached(self, name: str) -> bool:
         if is_avd_cached(name) and self.options.benchmark_format == "avd":
@@ -313,7 +322,7 @@ class SyntheticSource(SceneSource):
         from avskit.runtime.progress import stage
 
         stage(f"generating scene {name} (first use only; cached in {path.parent})")
-        scene = generate(name)
+        scene = generate(name, world=self.options.world)
         try:
             save_npz(scene, path)
             self._write_info(name, scene)
@@ -348,7 +357,7 @@ class SyntheticSource(SceneSource):
                 raise DatasetError(f"cannot write the scene cache {sd.parent} to generate {name} "
                                    f"({exc.strerror or exc}): set AVSKIT_CACHE to a writable folder") from None
         back.meta["layout"] = self._cached_layout(name, sd)
-        if back.frames is not None and hasattr(back.frames, "crop_renderer"):
+        if back.frames is not None and hasattr(back.frames, "crop_renderer") and self.options.world == "v1":
             from avskit_scenes.synthetic.crops import LayoutCrops
 
             # its JPEGs have no full-size copy: high-resolution crops are rendered from the layout
@@ -380,12 +389,12 @@ class SyntheticSource(SceneSource):
         write_scene, load_scene_folder = _avd_io()
         stage(f"generating benchmark scene {name} (first use only, cached in {sd.parent}): the layout, then "
               "rendering its images with a progress line and an ETA")
-        scene = generate(name)
+        scene = generate(name, world=self.options.world)
         sd.parent.mkdir(parents=True, exist_ok=True)
         with atomic_write(sd.parent / f"{name}.layout.json") as tmp:
             tmp.write_text(json.dumps(layout_to_dict(scene.meta["layout"])))
         with Progress(f"rendering {name}", scene.n, unit="images/s") as prog:
-            write_scene(scene, sd, image_size=BENCHMARK_IMAGE_SIZE, progress=prog.report)
+            write_scene(scene, sd, image_size=tuple(scene.meta["frame_size"]), progress=prog.report)
         stage(f"{name}: floor map and visibility from the written depth images")
         back = load_scene_folder(sd)  # builds and caches map + L next to the scene
         self._write_info(name, back)
@@ -402,7 +411,7 @@ class SyntheticSource(SceneSource):
             pass
         except _UNREADABLE as exc:  # truncated, garbled, binary: rebuild it
             _say(f"avskit: cached layout {lay_path} cannot be read ({type(exc).__name__}); regenerating it")
-        layout = generate(name).meta["layout"]
+        layout = generate(name, world=self.options.world).meta["layout"]
         try:
             with atomic_write(lay_path) as tmp:
                 tmp.write_text(json.dumps(layout_to_dict(layout)))
