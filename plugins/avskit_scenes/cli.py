@@ -45,26 +45,46 @@ def resolve_scene(scene: str, dataset_root: Optional[Path] = None):
     raise DatasetError(f"unknown scene {scene!r}; known scenes: {', '.join(known) or '(none)'}{hint}")
 
 
-def _resolution(text: str) -> tuple[int, int]:
+def _resolution(text: str, option: str = "--resolution") -> tuple[int, int]:
     m = re.fullmatch(r"\s*(\d{1,9})\s*[xX×]\s*(\d{1,9})\s*", text)
     if not m or not (0 < int(m.group(1)) <= 8192 and 0 < int(m.group(2)) <= 8192):
-        raise AvskitError(f"--resolution must be WIDTHxHEIGHT, each 1..8192, e.g. 320x180; got {text!r}")
+        raise AvskitError(f"{option} must be WIDTHxHEIGHT, each 1..8192, e.g. 320x180; got {text!r}")
     return int(m.group(1)), int(m.group(2))
+
+
+def _world_and_size(world: str, resolution: Optional[str], frame_size: Optional[str]):
+    """(world, stored size or None for the world's default) of ``scenes generate``'s options."""
+    from avskit_scenes.synthetic.camera_world import WORLDS
+
+    if world not in WORLDS:
+        raise AvskitError(f"--world must be one of {', '.join(WORLDS)}; got {world!r}")
+    if resolution is not None and frame_size is not None:
+        raise AvskitError("--resolution and --frame-size are the same option; give one")
+    if frame_size is not None:
+        return world, _resolution(frame_size, "--frame-size")
+    return world, (_resolution(resolution) if resolution is not None else None)
 
 
 def generate(
     difficulty: str = typer.Option("easy", "--difficulty", help="easy, medium or hard."),
     seed: int = typer.Option(0, "--seed", min=0, max=2**31 - 1, help="Generator seed."),
     out: Path = typer.Option(..., "--out", help="Dataset root: the scene is written to OUT/NAME."),
-    resolution: str = typer.Option("320x180", "--resolution", help="Stored image size WxH (boxes are written in "
-                                                                    "its pixels)."),
+    resolution: Optional[str] = typer.Option(None, "--resolution", help="Stored image size WxH (boxes are written in "
+                                                                         "its pixels; default 320x180, 1920x1080 in "
+                                                                         "the camera world)."),
+    frame_size: Optional[str] = typer.Option(None, "--frame-size", help="The same as --resolution: the frames' "
+                                                                        "size WxH."),
+    world: str = typer.Option("v1", "--world", help="v1 (clean rendered frames) or camera (every frame through "
+                                                    "the camera model: exposure, noise, blur, JPEG-90, Kinect-like "
+                                                    "depth; docs/scenes.md)."),
     name: Optional[str] = typer.Option(None, "--name", help="Scene folder name Home_9NN_S (synthetic house numbers "
                                                             "900–999; default: the folder of this scene in OUT, else "
                                                             "the first free Home_9NN_1 from 920)."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing scene folder."),
 ) -> None:
-    """Generate a synthetic scene and write it as an AVD-format scene folder."""
-    size = _resolution(resolution)
+    """Generate a synthetic scene and write it as an AVD-format scene folder (a killed write resumes:
+    run the same command again)."""
+    world, size = _world_and_size(world, resolution, frame_size)
     if difficulty not in ("easy", "medium", "hard"):
         raise AvskitError(f"unknown difficulty {difficulty!r}; known: easy, medium, hard")
     from avskit_scenes.avd.names import AVD_FOLDER_RE, SYNTHETIC_HOUSES
@@ -91,12 +111,14 @@ def generate(
     from avskit.runtime.progress import Progress
 
     # a shallow copy: the writer must not touch the source's memoised Scene
-    scene = copy.copy(source("synthetic").load(syn_name))
+    scene = copy.copy(source("synthetic", {"world": world}).load(syn_name))
     from avskit_scenes.avd.writer import write_scene
 
+    size = size if size is not None else (tuple(scene.meta["frame_size"]) if world != "v1" else (320, 180))
     with Progress("writing images", scene.n, unit="images/s") as prog:
         path = write_scene(scene, target, image_size=size, overwrite=overwrite, workers=2, progress=prog.report)
-    typer.echo(f"wrote {path} ({syn_name}: {scene.n} images at {size[0]}x{size[1]}, {len(scene.targets)} targets)")
+    typer.echo(f"wrote {path} ({syn_name}: {scene.n} images at {size[0]}x{size[1]}, {len(scene.targets)} targets"
+               + (f", world {world})" if world != "v1" else ")"))
 
 
 #: first house number ``scenes generate`` gives a scene (900–919 are the built-in scenes' numbers)

@@ -164,7 +164,8 @@ def _render_with_pool(layout, scene: Scene, names, folder: Path, size, jpg_opts,
 def _pool_run(layout, scene, names, folder, size, jpg_opts, workers, progress, todo, mp, ProcessPoolExecutor,
               as_completed) -> bool:
     items = [(i, names[i], tuple(float(v) for v in scene.poses[i])) for i in todo]
-    chunks = [items[k:k + _CHUNK] for k in range(0, len(items), _CHUNK)]
+    chunk = max(1, round(_CHUNK * 320 * 180 / (size[0] * size[1])))  # ~constant work per chunk: progress at 1080p
+    chunks = [items[k:k + chunk] for k in range(0, len(items), chunk)]
     done = scene.n - len(todo)
     world = scene.meta.get("world", "v1")
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,

@@ -121,3 +121,27 @@ def frames_for(world: str, layout, camera, poses, image_size):
     if check_world(world) == "camera":
         return CameraFrames(layout, camera, poses, image_size)
     return SyntheticFrames(layout, camera, poses, image_size)
+
+
+def flat_residual(stored: np.ndarray, clean: np.ndarray, patch: int = 8, flat_std: float = 0.5) -> float:
+    """Median noise left in flat regions of a stored frame, in grey levels (NaN: no flat patch).
+
+    ``patch``×``patch`` blocks (the JPEG grid) whose clean render (BGR, same size) has a
+    per-channel std below ``flat_std`` are flat; in each, the std of the stored frame's grey
+    (``cv2.COLOR_BGR2GRAY``) about the block's own mean; the median over flat blocks. The
+    ``v1`` world's JPEG-92 leaves 0.1–0.3 there; a camera leaves its noise.
+    """
+    import cv2
+
+    g = cv2.cvtColor(np.asarray(stored, np.uint8), cv2.COLOR_BGR2GRAY).astype(np.float64)
+    c = np.asarray(clean, np.float64)
+    H, W = (g.shape[0] // patch) * patch, (g.shape[1] // patch) * patch
+
+    def blocks(a):
+        a = a[:H, :W].reshape(H // patch, patch, W // patch, patch, -1)
+        return a.transpose(0, 2, 1, 3, 4).reshape(H // patch, W // patch, patch * patch, -1)
+
+    flat = blocks(c).std(axis=2).max(axis=-1) < flat_std
+    if not flat.any():
+        return float("nan")
+    return float(np.median(blocks(g[..., None]).std(axis=2)[..., 0][flat]))
