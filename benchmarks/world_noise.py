@@ -5,7 +5,7 @@ are made as they are stored (``v1``: the render encoded as the AVD writer's JPEG
 decoded; ``camera``: the camera model, docs/scenes.md "The camera model") at 320×180 and at
 1920×1080, and it prints per world and size: the stored width, the median flat-region
 residual in grey levels (:func:`avskit_scenes.synthetic.camera_world.flat_residual`: 8×8
-blocks whose clean render is flat, the std of the stored grey about the block's mean) and
+blocks whose clean render is flat, the std of stored − clean grey about the block's mean) and
 the milliseconds per frame for rendering + camera model (+ JPEG encode and decode).
 
     python benchmarks/world_noise.py                        # easy-3, 6 poses
@@ -50,16 +50,18 @@ def measure(scene, poses: list[int]) -> list[dict]:
     rows = []
     for world in WORLDS:
         for size in SIZES:
-            res, ms = [], []
+            res, mean, ms = [], [], []
             for i in poses:
                 t0 = time.perf_counter()
                 img, clean = stored_frame(world, layout, camera, scene.poses[i], i, size)
                 ms.append((time.perf_counter() - t0) * 1e3)
                 clean = clean if clean is not None else render(layout, camera, scene.poses[i], size)[0]
                 res.append(flat_residual(img, clean))
+                mean.append(flat_residual(img, clean, how="mean"))
             rows.append({"world": world, "size": f"{size[0]}x{size[1]}", "stored_width": int(img.shape[1]),
                          "default_size": tuple(size) == DEFAULT_SIZE[world],
-                         "median_flat_residual": float(np.nanmedian(res)), "ms_per_frame": float(np.median(ms))})
+                         "median_flat_residual": float(np.nanmedian(res)), "mean_flat_residual": float(np.nanmean(mean)),
+                         "ms_per_frame": float(np.median(ms))})
     return rows
 
 
@@ -77,11 +79,13 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(rows, indent=1))
         return 0
-    print(f"{args.scene}: {len(poses)} poses; residual = median std of stored grey in flat 8x8 blocks")
-    print(f"{'world':8} {'size':>10} {'stored w':>9} {'residual':>9} {'ms/frame':>9}")
+    print(f"{args.scene}: {len(poses)} poses; residual = std of stored - clean grey in flat 8x8 blocks "
+          "(median over blocks; mean beside it)")
+    print(f"{'world':8} {'size':>10} {'stored w':>9} {'residual':>9} {'mean':>6} {'ms/frame':>9}")
     for r in rows:
         mark = "  (the world's default)" if r["default_size"] else ""
         print(f"{r['world']:8} {r['size']:>10} {r['stored_width']:>9} {r['median_flat_residual']:>9.2f} "
+              f"{r['mean_flat_residual']:>6.2f} "
               f"{r['ms_per_frame']:>9.0f}{mark}")
     cam = next(r for r in rows if r["world"] == "camera" and r["default_size"])
     ok = cam["stored_width"] >= 1280 and cam["median_flat_residual"] >= 0.5

@@ -123,17 +123,22 @@ def frames_for(world: str, layout, camera, poses, image_size):
     return SyntheticFrames(layout, camera, poses, image_size)
 
 
-def flat_residual(stored: np.ndarray, clean: np.ndarray, patch: int = 8, flat_std: float = 0.5) -> float:
+def flat_residual(stored: np.ndarray, clean: np.ndarray, patch: int = 8, flat_std: float = 0.5,
+                  how: str = "median") -> float:
     """Median noise left in flat regions of a stored frame, in grey levels (NaN: no flat patch).
 
     ``patch``×``patch`` blocks (the JPEG grid) whose clean render (BGR, same size) has a
-    per-channel std below ``flat_std`` are flat; in each, the std of the stored frame's grey
-    (``cv2.COLOR_BGR2GRAY``) about the block's own mean; the median over flat blocks. The
-    ``v1`` world's JPEG-92 leaves 0.1–0.3 there; a camera leaves its noise.
+    per-channel std below ``flat_std`` are flat; in each, the std of stored − clean grey
+    (``cv2.COLOR_BGR2GRAY``) about the block's own mean (an exposure or colour shift is a
+    constant there); the median (``how="mean"``: the mean) over flat blocks. The ``v1``
+    world's JPEG-92 gives most flat blocks back exactly (median 0, mean ~0.1).
     """
     import cv2
 
-    g = cv2.cvtColor(np.asarray(stored, np.uint8), cv2.COLOR_BGR2GRAY).astype(np.float64)
+    def grey(a):
+        return cv2.cvtColor(np.asarray(a, np.uint8), cv2.COLOR_BGR2GRAY).astype(np.float64)
+
+    g = grey(stored) - grey(clean)
     c = np.asarray(clean, np.float64)
     H, W = (g.shape[0] // patch) * patch, (g.shape[1] // patch) * patch
 
@@ -144,4 +149,5 @@ def flat_residual(stored: np.ndarray, clean: np.ndarray, patch: int = 8, flat_st
     flat = blocks(c).std(axis=2).max(axis=-1) < flat_std
     if not flat.any():
         return float("nan")
-    return float(np.median(blocks(g[..., None]).std(axis=2)[..., 0][flat]))
+    per_block = blocks(g[..., None]).std(axis=2)[..., 0][flat]
+    return float(np.mean(per_block) if how == "mean" else np.median(per_block))
