@@ -219,7 +219,7 @@ def partial_folder(scene: Scene, root: Path, dir_name: str, size: tuple[int, int
     (None without one: its frames cannot be told apart from another scene's).
 
     The fingerprint hashes what the stored frames depend on (scene name, size, JPEG quality,
-    world, the generator's and camera model's sources, layout, poses), so a folder left by a
+    world, the renderer's and camera model's sources, layout, poses), so a folder left by a
     killed write of the same scene is reused and its complete frames kept; a partial folder of
     other settings for the same ``dir_name`` is removed, and so is whatever a killed write left
     besides complete frames.
@@ -231,14 +231,15 @@ def partial_folder(scene: Scene, root: Path, dir_name: str, size: tuple[int, int
     layout = scene.meta.get("layout")
     if layout is None:
         return None
+    from avskit_scenes.synthetic import render as renderer
     from avskit_scenes.synthetic.camera_world import world_key
     from avskit_scenes.synthetic.layout import layout_to_dict
-    from avskit_scenes.synthetic.source import code_key
 
     world = scene.meta.get("world", "v1")
-    spec = [scene.name, [int(v) for v in size], int(jpeg_quality), world, code_key(), world_key(world),
-            layout_to_dict(layout)]
+    spec = [scene.name, [int(v) for v in size], int(jpeg_quality), world, world_key(world), layout_to_dict(layout)]
     h = hashlib.sha256(json.dumps(spec, sort_keys=True, default=str).encode())
+    for m in ("render.py", "_raycast.py"):  # the renderer's sources
+        h.update((Path(renderer.__file__).parent / m).read_bytes())
     h.update(np.ascontiguousarray(scene.poses, dtype=np.float64).tobytes())
     path = root / f".{dir_name}.partial-{h.hexdigest()[:12]}"
     for other in root.glob(f".{dir_name}.partial-*"):
