@@ -59,7 +59,9 @@ def kinect_depth(depth_mm: np.ndarray, lum: np.ndarray, ids: np.ndarray | None, 
     d = np.asarray(depth_mm, dtype=np.uint16)
     z = d.astype(np.float32) * np.float32(1e-3)
     sigma = np.float32(p.depth_sigma0_mm) + np.float32(p.depth_sigma2_mm) * z * z
-    noisy = d.astype(np.float32) + sigma * rng.standard_normal(d.shape, dtype=np.float32)
+    from avskit_scenes.synthetic.camera_model import gaussian
+
+    noisy = d.astype(np.float32) + sigma * gaussian(rng, d.shape)
     hole = edge_holes(d, p, radius=max(1, int(round(depth_px / 2.0))))
     blobs = blob_field(d.shape, max(2.0 * depth_px, 1.0), rng)
     dark = np.clip(1.0 - np.asarray(lum, np.float32) / np.float32(p.dark_luminance), 0.0, 1.0)
