@@ -14,6 +14,20 @@ from __future__ import annotations
 
 import numpy as np
 
+_NORMAL = None
+
+
+def gaussian(rng: np.random.Generator, shape) -> np.ndarray:
+    """Standard normal float32 noise of ``shape``: 16-bit random indices into a table of the
+    normal's 65536 quantiles (tails cut at ±4.3σ; 3× cheaper than ``standard_normal``)."""
+    global _NORMAL
+    if _NORMAL is None:
+        from statistics import NormalDist
+
+        q = NormalDist().inv_cdf
+        _NORMAL = np.array([q((k + 0.5) / 65536.0) for k in range(65536)], dtype=np.float32)
+    return _NORMAL[rng.integers(0, 65536, size=shape, dtype=np.uint16)]
+
 
 def edge_holes(depth: np.ndarray, p, radius: int) -> np.ndarray:
     """Where depth jumps by more than the edge threshold within ``radius`` pixels (bool)."""
@@ -59,8 +73,6 @@ def kinect_depth(depth_mm: np.ndarray, lum: np.ndarray, ids: np.ndarray | None, 
     d = np.asarray(depth_mm, dtype=np.uint16)
     z = d.astype(np.float32) * np.float32(1e-3)
     sigma = np.float32(p.depth_sigma0_mm) + np.float32(p.depth_sigma2_mm) * z * z
-    from avskit_scenes.synthetic.camera_model import gaussian
-
     noisy = d.astype(np.float32) + sigma * gaussian(rng, d.shape)
     hole = edge_holes(d, p, radius=max(1, int(round(depth_px / 2.0))))
     blobs = blob_field(d.shape, max(2.0 * depth_px, 1.0), rng)

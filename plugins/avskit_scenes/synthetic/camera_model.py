@@ -114,21 +114,6 @@ def to_linear(bgr: np.ndarray) -> np.ndarray:
     return cv2.LUT(np.ascontiguousarray(bgr, dtype=np.uint8), _luts()[0])
 
 
-_NORMAL = None
-
-
-def gaussian(rng: np.random.Generator, shape) -> np.ndarray:
-    """Standard normal float32 noise of ``shape``: 16-bit random indices into a table of the
-    normal's 65536 quantiles (tails cut at ±4.3σ; 3× cheaper than ``standard_normal``)."""
-    global _NORMAL
-    if _NORMAL is None:
-        from statistics import NormalDist
-
-        q = NormalDist().inv_cdf
-        _NORMAL = np.array([q((k + 0.5) / 65536.0) for k in range(65536)], dtype=np.float32)
-    return _NORMAL[rng.integers(0, 65536, size=shape, dtype=np.uint16)]
-
-
 def to_srgb8(lin: np.ndarray) -> np.ndarray:
     """float linear light (clipped to 0..1) → uint8 sRGB (a 14-bit lookup)."""
     idx = np.clip(lin, 0.0, 1.0) * float(1 << _LUT_BITS) + 0.5
@@ -161,6 +146,8 @@ def sensor_noise(raw: np.ndarray, p: CameraParams, rng: np.random.Generator) -> 
     """Shot + read noise on exposed linear light (0..1 = 0..``electrons_at_white``), clipped at full well."""
     e = np.maximum(raw, 0.0) * np.float32(p.electrons_at_white)
     sd = np.sqrt(e + np.float32(p.read_noise_e ** 2))
+    from avskit_scenes.synthetic.camera_depth import gaussian
+
     noisy = e + sd * gaussian(rng, raw.shape)
     return np.clip(noisy * np.float32(1.0 / p.electrons_at_white), 0.0, 1.0)
 
