@@ -189,7 +189,7 @@ def develop(bgr: np.ndarray, depth_mm: np.ndarray, seed: int, p: CameraParams | 
     """(JPEG bytes, depth uint16 mm) a camera stores for one rendered frame (module docstring).
 
     ``bgr`` (H, W, 3) uint8 and ``depth_mm`` (uint16) are the renderer's; ``ids`` its
-    instance ids (glossy objects; None: none). ``depth_inputs`` = (depth, bgr, ids) rendered
+    instance ids (glossy objects; None: none). ``depth_inputs`` = (bgr, depth, ids) rendered
     at the depth camera's own size (:attr:`CameraParams.depth_size`) replaces the depth
     channel's inputs. Everything random is drawn from ``seed``.
     """
@@ -201,7 +201,7 @@ def develop(bgr: np.ndarray, depth_mm: np.ndarray, seed: int, p: CameraParams | 
     jpeg = encode_jpeg(img, p.jpeg_quality)
     drng = np.random.default_rng([int(seed) & ((1 << 63) - 1), 1])  # depth: its own stream
     if depth_inputs is not None:
-        d, dbgr, dids = depth_inputs
+        dbgr, d, dids = depth_inputs
         out = kinect_depth(d, luminance(to_linear(dbgr)), dids, p, drng, depth_px=1.0)
     else:
         px = p.depth_px_1920 * np.shape(depth_mm)[1] / 1920.0

@@ -266,3 +266,15 @@ def test_generate_rejects_bad_world_and_frame_size(tmp_path, monkeypatch):
         assert msg in err and "Traceback" not in r.output, (extra, err)
         assert len([ln for ln in err.splitlines() if ln.strip()]) == 1, err
     assert not (tmp_path / "out").exists()
+
+
+def test_depth_at_the_depth_cameras_own_size():
+    from dataclasses import replace
+
+    from avskit_scenes.synthetic.camera_world import CAMERA, camera_frame
+
+    s = tiny_scene(world="camera")
+    p = replace(CAMERA, depth_size=(64, 53))  # a Kinect v2's 512×424, scaled down
+    jpeg, depth, _ = camera_frame(s.meta["layout"], AVD_CAMERA, s.poses[0], 0, (128, 72), p)
+    assert depth.shape == (53, 64) and (depth > 0).mean() > 0.5
+    assert cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR).shape == (72, 128, 3)
