@@ -47,7 +47,8 @@ class GenParams:
     visibility: VisibilityParams = field(default_factory=VisibilityParams)
     #: the world rendered: ``v1`` (the default: boxes with per-scene colours, one directional
     #: light) or ``camera`` (the object catalogue, look-alikes placed together, ceiling lights
-    #: per room, turntable target views; docs/scenes.md "The camera world")
+    #: per room, turntable target views, and every frame through the camera model of
+    #: :mod:`avskit_scenes.synthetic.camera_world` at 1920×1080 by default; docs/scenes.md)
     world: str = "v1"
 
     def __post_init__(self) -> None:

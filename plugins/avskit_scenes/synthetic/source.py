@@ -114,9 +114,12 @@ def code_key() -> str:
 
 
 def scene_key(name: str, world: str = "v1") -> str:
-    """Cache key of one scene: :func:`code_key` + a hash of its settings in ``world`` (:func:`scene_spec`)."""
+    """Cache key of one scene: :func:`code_key` + a hash of its settings in ``world`` (:func:`scene_spec`),
+    + a hash of the camera model's sources when the world is not ``v1`` (:func:`.camera_world.world_key`)."""
+    from avskit_scenes.synthetic.camera_world import world_key
+
     spec = json.dumps(scene_spec(name, world), sort_keys=True, default=str)
-    return f"{code_key()}-{hashlib.sha256(spec.encode()).hexdigest()[:8]}"
+    return f"{code_key()}-{hashlib.sha256(spec.encode()).hexdigest()[:8]}{world_key(world)}"
 
 
 def prune_cache(dry_run: bool = False) -> list[Path]:
@@ -219,10 +222,12 @@ def _spec(name: str) -> tuple[str, int, dict, int]:
 
 
 def generate(name: str, timings: dict | None = None, world: str = "v1"):
-    """Generate the named synthetic scene in ``world`` in memory (no cache)."""
+    """Generate the named synthetic scene in ``world`` in memory (no cache); a world other than
+    ``v1`` has its own frame size."""
     from avskit_scenes.synthetic.generator import generate_scene, params_for
 
     d, seed, over, num = scene_spec(name, world)
+    over = over if world == "v1" else {k: v for k, v in over.items() if k != "frame_size"}
     return generate_scene(name, d, seed, params_for(d, **over), scene_number=num, timings=timings)
 
 
@@ -243,7 +248,8 @@ class SyntheticSource(SceneSource):
         benchmark_format: str = field(default="avd", metadata={
             "help": "how benchmark scenes are cached: avd (written and read back as AVD folders) or npz"})
         world: str = field(default="v1", metadata={"help": "the world scenes are generated in: v1, or camera "
-                                                           "(object catalogue, ceiling lights; docs/scenes.md)"})
+                                                           "(object catalogue, ceiling lights, the camera model at "
+                                                           "1920x1080; docs/scenes.md)"})
 
         def __post_init__(self) -> None:
             if self.world not in WORLDS:
@@ -281,6 +287,8 @@ class SyntheticSource(SceneSource):
         if hit is not None:
             return hit
         scene_spec(name)  # unknown names fail here, helpfully
+        if self.options.world not in WORLDS:
+            raise SceneError(f"synthetic: unknown world {self.options.world!r}; known: {', '.join(WORLDS)}")
         if not self.options.cache:
             scene = generate(name, world=self.options.world)
         elif is_avd_cached(name) and self.options.benchmark_format == "avd" and _avd_io() is not None:
@@ -359,7 +367,7 @@ class SyntheticSource(SceneSource):
                 raise DatasetError(f"cannot write the scene cache {sd.parent} to generate {name} "
                                    f"({exc.strerror or exc}): set AVSKIT_CACHE to a writable folder") from None
         back.meta["layout"] = self._cached_layout(name, sd)
-        if back.frames is not None and hasattr(back.frames, "crop_renderer"):
+        if back.frames is not None and hasattr(back.frames, "crop_renderer") and self.options.world == "v1":
             from avskit_scenes.synthetic.crops import LayoutCrops
 
             # its JPEGs have no full-size copy: high-resolution crops are rendered from the layout
@@ -396,7 +404,7 @@ class SyntheticSource(SceneSource):
         with atomic_write(sd.parent / f"{name}.layout.json") as tmp:
             tmp.write_text(json.dumps(layout_to_dict(scene.meta["layout"])))
         with Progress(f"rendering {name}", scene.n, unit="images/s") as prog:
-            write_scene(scene, sd, image_size=BENCHMARK_IMAGE_SIZE, progress=prog.report)
+            write_scene(scene, sd, image_size=tuple(scene.meta["frame_size"]), progress=prog.report)
         stage(f"{name}: floor map and visibility from the written depth images")
         back = load_scene_folder(sd)  # builds and caches map + L next to the scene
         self._write_info(name, back)
