@@ -18,9 +18,8 @@ Cache: ``$AVSKIT_CACHE`` if set, else ``$XDG_CACHE_HOME/avskit``, else ``~/.cach
 under ``synthetic/``, keyed per scene by :data:`~.generator.GENERATOR_VERSION`, a hash of the
 generator's source files (:data:`GENERATOR_MODULES`) and a hash of the scene's settings
 (:func:`scene_key`: an edited generator or benchmark table never reads stale scenes);
-:func:`prune_cache` deletes the entries of other versions. The ``.npz`` format is
-:mod:`.npz`. Option ``cache=false`` regenerates every time. Within a process, a
-loaded scene is memoised.
+:func:`prune_cache` deletes the entries of other versions. The ``.npz`` format is :mod:`.npz`.
+Option ``cache=false`` regenerates every time. Within a process, a loaded scene is memoised.
 
 numba is not imported by this module (only when a scene is generated or a frame rendered).
 """
@@ -114,8 +113,7 @@ def code_key() -> str:
 
 
 def scene_key(name: str, world: str = "v1") -> str:
-    """Cache key of one scene: :func:`code_key` + a hash of its settings in ``world`` (:func:`scene_spec`),
-    + a hash of the camera model's sources when the world is not ``v1`` (:func:`.camera_world.world_key`)."""
+    """:func:`code_key` + a hash of the settings in ``world`` (:func:`scene_spec`) + :func:`.camera_world.world_key`."""
     from avskit_scenes.synthetic.camera_world import world_key
 
     spec = json.dumps(scene_spec(name, world), sort_keys=True, default=str)
@@ -123,10 +121,8 @@ def scene_key(name: str, world: str = "v1") -> str:
 
 
 def prune_cache(dry_run: bool = False) -> list[Path]:
-    """Delete synthetic cache entries of other generator versions/sources; returns what was (or would be) removed.
-
-    Never called automatically (another checkout may still use its own entries).
-    """
+    """Delete synthetic cache entries of other generator versions/sources; returns what was (or would be)
+    removed. Never called automatically (another checkout may still use its own entries)."""
     import shutil
 
     root = cache_root() / "synthetic"
@@ -222,8 +218,7 @@ def _spec(name: str) -> tuple[str, int, dict, int]:
 
 
 def generate(name: str, timings: dict | None = None, world: str = "v1"):
-    """Generate the named synthetic scene in ``world`` in memory (no cache); a world other than
-    ``v1`` has its own frame size."""
+    """The named synthetic scene in ``world``, generated in memory (no cache; not v1: the world's frame size)."""
     from avskit_scenes.synthetic.generator import generate_scene, params_for
 
     d, seed, over, num = scene_spec(name, world)
@@ -247,9 +242,8 @@ class SyntheticSource(SceneSource):
             "help": "keep generated benchmark scenes in the per-user cache ($AVSKIT_CACHE, ~/.cache/avskit)"})
         benchmark_format: str = field(default="avd", metadata={
             "help": "how benchmark scenes are cached: avd (written and read back as AVD folders) or npz"})
-        world: str = field(default="v1", metadata={"help": "the world scenes are generated in: v1, or camera "
-                                                           "(object catalogue, ceiling lights, the camera model at "
-                                                           "1920x1080; docs/scenes.md)"})
+        world: str = field(default="v1", metadata={"help": "the world: v1, or camera (object catalogue, ceiling "
+                                                           "lights, camera model at 1920x1080; docs/scenes.md)"})
 
         def __post_init__(self) -> None:
             if self.world not in WORLDS:
@@ -287,8 +281,6 @@ class SyntheticSource(SceneSource):
         if hit is not None:
             return hit
         scene_spec(name)  # unknown names fail here, helpfully
-        if self.options.world not in WORLDS:
-            raise SceneError(f"synthetic: unknown world {self.options.world!r}; known: {', '.join(WORLDS)}")
         if not self.options.cache:
             scene = generate(name, world=self.options.world)
         elif is_avd_cached(name) and self.options.benchmark_format == "avd" and _avd_io() is not None:
