@@ -1,4 +1,6 @@
-"""numba kernels of the online map (:mod:`avskit.scene.online_map`), built on first use.
+"""numba kernels on the floor grid: the online map's (:mod:`avskit.scene.online_map`) and the
+line of sight of f_L (:func:`segment_clear`, also :mod:`avskit.scene.visibility`'s). Importing
+this module imports numba; the kernels compile on first use (cached on disk).
 
 * :func:`integrate_kernel` — one depth frame into the map in one pass: back-projection of
   every ``stride``-th pixel (the operations of
@@ -65,27 +67,31 @@ def integrate(depth, stride, max_mm, cam, pose, grid, z_bands, seen, band, sup,
 
 
 @nb.njit(cache=True, nogil=True)
-def _ray(marks, touched, n_touch, px, py, qx, qy, hit):  # pragma: no cover - compiled
-    """Mark the cells of one 2D ray (grid traversal, Amanatides & Woo): 1 passed, 2 an
-    obstacle point ended there; new cells are appended to ``touched``."""
-    H, W = marks.shape
+def _traversal(px, py, qx, qy):  # pragma: no cover - compiled
+    """The start of a grid traversal from p to q in cell units (Amanatides & Woo): the start
+    and end cells, the steps, the t per cell and the t of the first crossing on each axis."""
     x, y = int(math.floor(px)), int(math.floor(py))
     tx, ty = int(math.floor(qx)), int(math.floor(qy))
     dx, dy = qx - px, qy - py
     sx = 1 if dx > 0 else -1
     sy = 1 if dy > 0 else -1
+    tdx, tmx = 1e30, 1e30
     if dx != 0.0:
         tdx = abs(1.0 / dx)
         tmx = ((x + 1 - px) if dx > 0 else (px - x)) * tdx
-    else:
-        tdx = 1e30
-        tmx = 1e30
+    tdy, tmy = 1e30, 1e30
     if dy != 0.0:
         tdy = abs(1.0 / dy)
         tmy = ((y + 1 - py) if dy > 0 else (py - y)) * tdy
-    else:
-        tdy = 1e30
-        tmy = 1e30
+    return x, y, tx, ty, sx, sy, tdx, tdy, tmx, tmy
+
+
+@nb.njit(cache=True, nogil=True)
+def _ray(marks, touched, n_touch, px, py, qx, qy, hit):  # pragma: no cover - compiled
+    """Mark the cells of one 2D ray (grid traversal, Amanatides & Woo): 1 passed, 2 an
+    obstacle point ended there; new cells are appended to ``touched``."""
+    H, W = marks.shape
+    x, y, tx, ty, sx, sy, tdx, tdy, tmx, tmy = _traversal(px, py, qx, qy)
     n = abs(tx - x) + abs(ty - y)
     for _ in range(n + 1):
         if x == tx and y == ty:
@@ -160,7 +166,7 @@ def visibility(occ, x0, y0, res, poses, rows, pos_of, positions, loc, cols, hfov
                     diff = (diff + math.pi) % two_pi - math.pi
                     if abs(diff) <= half:
                         if not traced:
-                            clear = _clear(occ, x0, y0, res, ppx, ppy, lx, ly)
+                            clear = segment_clear(occ, x0, y0, res, ppx, ppy, lx, ly)
                             traced = True
                         bit = clear
                 if store[j, i] != bit:
@@ -196,29 +202,12 @@ def _flipped(flips, x0, y0, res, ax, ay, bx, by):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True)
-def _clear(occ, x0, y0, res, ax, ay, bx, by):  # pragma: no cover - compiled
+def segment_clear(occ, x0, y0, res, ax, ay, bx, by):  # pragma: no cover - compiled
     """The segment a → b crosses no occlusion cell, its end cells excluded
     (:func:`avskit.scene.visibility.line_of_sight`'s traversal)."""
     H, W = occ.shape
-    px, py = (ax - x0) / res, (ay - y0) / res
-    qx, qy = (bx - x0) / res, (by - y0) / res
-    cx, cy = int(math.floor(px)), int(math.floor(py))
-    ex, ey = int(math.floor(qx)), int(math.floor(qy))
-    dx, dy = qx - px, qy - py
-    stepx = 1 if dx > 0 else -1
-    stepy = 1 if dy > 0 else -1
-    if dx != 0.0:
-        tdx = abs(1.0 / dx)
-        tmx = ((cx + 1 - px) if dx > 0 else (px - cx)) * tdx
-    else:
-        tdx = 1e30
-        tmx = 1e30
-    if dy != 0.0:
-        tdy = abs(1.0 / dy)
-        tmy = ((cy + 1 - py) if dy > 0 else (py - cy)) * tdy
-    else:
-        tdy = 1e30
-        tmy = 1e30
+    cx, cy, ex, ey, stepx, stepy, tdx, tdy, tmx, tmy = _traversal((ax - x0) / res, (ay - y0) / res,
+                                                                  (bx - x0) / res, (by - y0) / res)
     for _ in range(abs(ex - cx) + abs(ey - cy) + 2):
         if cx == ex and cy == ey:
             break

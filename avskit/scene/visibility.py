@@ -14,7 +14,6 @@ heading is vectorised numpy. numba is imported on first use only.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,61 +44,20 @@ def _occlusion_kernel():
         return _KERNEL
     import numba as nb
 
+    from avskit.scene.map_kernels import segment_clear
+
     @nb.njit(cache=True, parallel=True, nogil=True)
     def clear_lines(occ, x0, y0, res, pos, loc, max_range):  # pragma: no cover - compiled
-        H, W = occ.shape
         P = pos.shape[0]
         K = loc.shape[0]
         out = np.zeros((P, K), dtype=np.bool_)
         for p in nb.prange(P):
-            px = (pos[p, 0] - x0) / res
-            py = (pos[p, 1] - y0) / res
             for j in range(K):
-                qx = (loc[j, 0] - x0) / res
-                qy = (loc[j, 1] - y0) / res
                 dxw = loc[j, 0] - pos[p, 0]
                 dyw = loc[j, 1] - pos[p, 1]
                 if dxw * dxw + dyw * dyw > max_range * max_range:
                     continue
-                cx = int(math.floor(px))
-                cy = int(math.floor(py))
-                ex = int(math.floor(qx))
-                ey = int(math.floor(qy))
-                dx = qx - px
-                dy = qy - py
-                stepx = 1 if dx > 0 else -1
-                stepy = 1 if dy > 0 else -1
-                if dx != 0.0:
-                    tdx = abs(1.0 / dx)
-                    tmx = ((cx + 1 - px) if dx > 0 else (px - cx)) * tdx
-                else:
-                    tdx = 1e30
-                    tmx = 1e30
-                if dy != 0.0:
-                    tdy = abs(1.0 / dy)
-                    tmy = ((cy + 1 - py) if dy > 0 else (py - cy)) * tdy
-                else:
-                    tdy = 1e30
-                    tmy = 1e30
-                clear = True
-                n_steps = abs(ex - cx) + abs(ey - cy)
-                for _ in range(n_steps + 2):
-                    if cx == ex and cy == ey:
-                        break
-                    if tmx < tmy:
-                        cx += stepx
-                        tmx += tdx
-                    else:
-                        cy += stepy
-                        tmy += tdy
-                    if cx == ex and cy == ey:
-                        break
-                    if cx < 0 or cy < 0 or cx >= W or cy >= H:
-                        continue
-                    if occ[cy, cx]:
-                        clear = False
-                        break
-                out[p, j] = clear
+                out[p, j] = segment_clear(occ, x0, y0, res, pos[p, 0], pos[p, 1], loc[j, 0], loc[j, 1])
         return out
 
     _KERNEL = clear_lines
