@@ -84,19 +84,10 @@ class CameraFrames(SyntheticFrames):
         super().__init__(layout, camera, poses, image_size, cache_size)
         self.params = params
 
-    def frame(self, pose: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        pose = int(pose)
-        hit = self._cache.get(pose)
-        if hit is None:
-            jpeg, depth, ids = camera_frame(self.layout, self.full_camera, self.poses[pose], pose,
-                                            self.image_size, self.params)
-            hit = (decode_jpeg(jpeg), depth, ids)
-            self._cache[pose] = hit
-            if len(self._cache) > self._cache_size:
-                self._cache.popitem(last=False)
-        else:
-            self._cache.move_to_end(pose)
-        return hit
+    def _render(self, pose: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        jpeg, depth, ids = camera_frame(self.layout, self.full_camera, self.poses[pose], pose,
+                                        self.image_size, self.params)
+        return decode_jpeg(jpeg), depth, ids
 
     @property
     def max_crop_scale(self) -> float:

@@ -99,15 +99,18 @@ class SyntheticFrames(BoxScaling):
         self._cache_size = cache_size
         self._views: dict[int, list[np.ndarray]] = {}
 
-    def frame(self, pose: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(bgr, depth mm, instance ids) of one pose."""
+    def _render(self, pose: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(bgr, depth mm, instance ids) of one pose as these frames store it (here: the render)."""
         from avskit_scenes.synthetic.render import render
 
+        return render(self.layout, self.full_camera, self.poses[pose], self.image_size)
+
+    def frame(self, pose: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(bgr, depth mm, instance ids) of one pose (the last few kept)."""
         pose = int(pose)
         hit = self._cache.get(pose)
         if hit is None:
-            hit = render(self.layout, self.full_camera, self.poses[pose], self.image_size)
-            self._cache[pose] = hit
+            hit = self._cache[pose] = self._render(pose)
             if len(self._cache) > self._cache_size:
                 self._cache.popitem(last=False)
         else:
