@@ -13,23 +13,7 @@ from avskit.errors import DatasetError
 from avskit.scene import AVD_CAMERA, Scene, Target
 from avskit_scenes.avd.source import ANNOTATION_KEYS, MAT_FIELDS, load_scene_folder
 from avskit_scenes.avd.writer import write_scene
-from avskit_scenes.synthetic.layout import FURNITURE, OBJECT, WALL, Box3D, Layout
-
-
-def tiny_layout() -> Layout:
-    """A 4 m × 3 m room, a table with two objects, a wardrobe."""
-    lay = Layout("easy", 0, (0.0, 0.0, 4.0, 3.0), 2.5, rooms=[(0.0, 0.0, 4.0, 3.0)])
-    g = np.array([0.8, 0.8, 0.8])
-    for c, s in (((2, -0.05, 1.25), (4.2, 0.1, 2.5)), ((2, 3.05, 1.25), (4.2, 0.1, 2.5)),
-                 ((-0.05, 1.5, 1.25), (0.1, 3.0, 2.5)), ((4.05, 1.5, 1.25), (0.1, 3.0, 2.5))):
-        lay.boxes.append(Box3D(WALL, np.array(c, float), np.array(s, float), g, 1))
-    lay.boxes.append(Box3D(FURNITURE, np.array([3.4, 1.5, 0.375]), np.array([0.8, 1.2, 0.75]), np.array([.5, .3, .2]), 2))
-    lay.boxes.append(Box3D(FURNITURE, np.array([0.3, 2.6, 1.0]), np.array([0.6, 0.8, 2.0]), np.array([.3, .3, .5]), 3))
-    lay.boxes.append(Box3D(OBJECT, np.array([3.3, 1.3, 0.85]), np.array([0.12, 0.12, 0.2]), np.array([.9, .1, .1]),
-                           4, 5, "coca_cola_glass_bottle"))
-    lay.boxes.append(Box3D(OBJECT, np.array([3.5, 1.8, 0.82]), np.array([0.1, 0.1, 0.14]), np.array([.1, .2, .9]),
-                           5, 33, "red_cup"))
-    return lay
+from tiny_layout import tiny_layout
 
 
 def layout_scene(size=(160, 90)) -> Scene:

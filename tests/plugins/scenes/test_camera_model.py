@@ -12,33 +12,21 @@ import numpy as np
 import pytest
 
 from avskit.scene import AVD_CAMERA, GridMap, Scene, Target
-from avskit_scenes.synthetic.layout import FURNITURE, OBJECT, WALL, Box3D, Layout
+from avskit_scenes.synthetic.layout import Layout
+from tiny_layout import tiny_layout
 
 #: checksums of the v1 world's frames, computed on main before the camera world existed
 V1_RENDER = "a82e9a240453ba5613991cd87163ee8fb2ec97daffefca34ba5c92c0173d8b2a"
 V1_FRAMES = "47e3ac2a52ec2a532b432766c8e60a07f521a22a3f6fe00d825d95dc4985d143"
 V1_WRITTEN = "d69d42bf2e5cd276c6d825d10573b0a9b5d19017cfca8d4d3df6b13aec61a02b"
-def tiny_layout() -> Layout:
-    """A 4 m × 3 m room, a dark table with two objects, a wardrobe."""
-    lay = Layout("easy", 0, (0.0, 0.0, 4.0, 3.0), 2.5, rooms=[(0.0, 0.0, 4.0, 3.0)])
-    g = np.array([0.8, 0.8, 0.8])
-    for c, s in (((2, -0.05, 1.25), (4.2, 0.1, 2.5)), ((2, 3.05, 1.25), (4.2, 0.1, 2.5)),
-                 ((-0.05, 1.5, 1.25), (0.1, 3.0, 2.5)), ((4.05, 1.5, 1.25), (0.1, 3.0, 2.5))):
-        lay.boxes.append(Box3D(WALL, np.array(c, float), np.array(s, float), g, 1))
-    lay.boxes.append(Box3D(FURNITURE, np.array([3.4, 1.5, 0.375]), np.array([0.8, 1.2, 0.75]),
-                           np.array([.5, .3, .2]), 2))
-    lay.boxes.append(Box3D(FURNITURE, np.array([0.3, 2.6, 1.0]), np.array([0.6, 0.8, 2.0]),
-                           np.array([.03, .03, .04]), 3))
-    lay.boxes.append(Box3D(OBJECT, np.array([3.3, 1.3, 0.85]), np.array([0.12, 0.12, 0.2]),
-                           np.array([.9, .1, .1]), 4, 5, "coca_cola_glass_bottle"))
-    lay.boxes.append(Box3D(OBJECT, np.array([3.5, 1.8, 0.82]), np.array([0.1, 0.1, 0.14]),
-                           np.array([.1, .2, .9]), 5, 33, "red_cup"))
-    return lay
+def dark_wardrobe_layout() -> Layout:
+    """:func:`tiny_layout` with a dark wardrobe (depth holes on dark surfaces)."""
+    return tiny_layout(wardrobe=(.03, .03, .04))
 
 
 def tiny_scene(frames=None, world: str = "v1") -> Scene:
     """2×2 positions 0.5 m apart, 12 headings; a one-cell map; one target."""
-    lay = tiny_layout()
+    lay = dark_wardrobe_layout()
     P = [(1.5, 1.0), (2.0, 1.0), (1.5, 1.5), (2.0, 1.5)]
     poses = np.array([[x, y, math.radians(30 * h)] for (x, y) in P for h in range(12)])
     n = len(poses)
@@ -126,7 +114,7 @@ def test_deterministic_per_scene_and_pose():
     assert a[0] == b[0] and np.array_equal(a[1], b[1])
     lay = s.meta["layout"]
     assert len({frame_seed(lay, i) for i in range(48)}) == 48
-    other = tiny_layout()
+    other = dark_wardrobe_layout()
     other.seed = 1
     assert frame_seed(other, 5) != frame_seed(lay, 5)
 
