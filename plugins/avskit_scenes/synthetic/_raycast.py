@@ -4,8 +4,6 @@ import math
 import numba as nb
 import numpy as np
 
-import numba as nb
-
 jit = nb.njit(cache=True, nogil=True)
 
 @jit
@@ -53,13 +51,42 @@ def texture(kind, seed, u, v, su, sv, out):  # pragma: no cover - compiled
             out[c] *= g
 
 @jit
+def slab(ox, oy, oz, dx, dy, dz, lo, hi, b):  # pragma: no cover - compiled
+    """Ray o + t·d against box b (slab test): (hit at all, t in, t out, axis of entry, sign of
+    the entry face's normal)."""
+    t0 = -1e30
+    t1 = 1e30
+    ax = 0
+    sg = 0.0
+    for a in range(3):
+        o = ox if a == 0 else (oy if a == 1 else oz)
+        d = dx if a == 0 else (dy if a == 1 else dz)
+        if abs(d) < 1e-15:
+            if o < lo[b, a] or o > hi[b, a]:
+                return False, t0, t1, ax, sg
+        else:
+            ta = (lo[b, a] - o) / d
+            tb = (hi[b, a] - o) / d
+            s = -1.0
+            if ta > tb:
+                ta, tb = tb, ta
+                s = 1.0
+            if ta > t0:
+                t0 = ta
+                ax = a
+                sg = s
+            if tb < t1:
+                t1 = tb
+    return True, t0, t1, ax, sg
+
+
+@jit
 def trace(ox, oy, oz, dx, dy, dz, lo, hi, col, tex, kind, iid, g0, gshape, cs, ci, sc, rgb):
     """Nearest hit along o + t·d (t in units of d); returns (t, instance id); rgb filled."""  # pragma: no cover
     wall_h = sc[0]
     t_best = 1e30
     hit = -1  # −1 nothing, −2 floor, −3 ceiling, ≥ 0 box index
     hit_axis = 0
-    hit_sign = 0.0
     if dz < -1e-12:
         t = -oz / dz
         if t < t_best:
@@ -96,36 +123,11 @@ def trace(ox, oy, oz, dx, dy, dz, lo, hi, col, tex, kind, iid, g0, gshape, cs, c
         c = cy * gw + cx
         for q in range(cs[c], cs[c + 1]):
             b = ci[q]
-            t0 = -1e30
-            t1 = 1e30
-            ax = 0
-            sg = 0.0
-            ok = True
-            for a in range(3):
-                o = ox if a == 0 else (oy if a == 1 else oz)
-                d = dx if a == 0 else (dy if a == 1 else dz)
-                if abs(d) < 1e-15:
-                    if o < lo[b, a] or o > hi[b, a]:
-                        ok = False
-                        break
-                else:
-                    ta = (lo[b, a] - o) / d
-                    tb = (hi[b, a] - o) / d
-                    s = -1.0
-                    if ta > tb:
-                        ta, tb = tb, ta
-                        s = 1.0
-                    if ta > t0:
-                        t0 = ta
-                        ax = a
-                        sg = s
-                    if tb < t1:
-                        t1 = tb
+            ok, t0, t1, ax, sg = slab(ox, oy, oz, dx, dy, dz, lo, hi, b)
             if ok and t0 <= t1 and t0 > 1e-6 and t0 < t_best:
                 t_best = t0
                 hit = b
                 hit_axis = ax
-                hit_sign = sg
         if tmx < tmy:
             t_cell_in = tmx
             tmx += tdx

@@ -12,7 +12,7 @@ import math
 import numba as nb
 import numpy as np
 
-from avskit_scenes.synthetic._raycast import hash01, texture
+from avskit_scenes.synthetic._raycast import hash01, slab, texture
 
 jit = nb.njit(cache=True, nogil=True)
 
@@ -83,31 +83,7 @@ def nearest(ox, oy, oz, dx, dy, dz, A, t_max):  # pragma: no cover - compiled
         c = cy * gw + cx
         for q in range(cs[c], cs[c + 1]):
             b = ci[q]
-            t0 = -1e30
-            t1 = 1e30
-            ax = 0
-            sg = 0.0
-            ok = True
-            for a in range(3):
-                o = ox if a == 0 else (oy if a == 1 else oz)
-                d = dx if a == 0 else (dy if a == 1 else dz)
-                if abs(d) < 1e-15:
-                    if o < lo[b, a] or o > hi[b, a]:
-                        ok = False
-                        break
-                else:
-                    ta = (lo[b, a] - o) / d
-                    tb = (hi[b, a] - o) / d
-                    s = -1.0
-                    if ta > tb:
-                        ta, tb = tb, ta
-                        s = 1.0
-                    if ta > t0:
-                        t0 = ta
-                        ax = a
-                        sg = s
-                    if tb < t1:
-                        t1 = tb
+            ok, t0, t1, ax, sg = slab(ox, oy, oz, dx, dy, dz, lo, hi, b)
             if ok and shape[b] == 1 and t0 <= t1 and t1 > 1e-6 and t0 < t_best:
                 tc, pc = hit_cylinder(ox, oy, oz, dx, dy, dz, lo, hi, b, t_best)
                 if pc >= 0:
@@ -257,9 +233,7 @@ def light(hx, hy, hz, nrm, vx, vy, vz, ks, shin, A, rgb):  # pragma: no cover - 
         if rooms[k, 0] <= qx <= rooms[k, 2] and rooms[k, 1] <= qy <= rooms[k, 3]:
             room = k
             break
-    dw = 0.0  # diffuse and specular weights of the best light and of all lights (per light colour)
-    sw = 0.0
-    best = -1
+    best = -1  # the strongest light at the hit
     best_e = 0.0
     best_dw = 0.0
     best_sw = 0.0
